@@ -65,15 +65,32 @@ def test_local_position_with_attitude_message():
 def test_assembler_prefers_odometry_and_drops_old_or_bad_samples():
     asm = TelemetryAssembler()
     lpn = MAV.local_position_ned_encode(1000, 0, 0, -1, 0, 0, 0)
-    assert asm.update(lpn) is None
-    s1 = asm.update(MAV.attitude_quaternion_encode(1004, 1, 0, 0, 0, 0, 0, 0))
+    assert asm.update(lpn, 10.000) is None
+    s1 = asm.update(MAV.attitude_quaternion_encode(1004, 1, 0, 0, 0, 0, 0, 0), 10.004)
     assert s1 is not None and s1.z == pytest.approx(1.0) and s1.t == pytest.approx(1.004)
-    s2 = asm.update(odometry(t_us=1_008_000, xyz=(0, 0, -2)))
+    s2 = asm.update(odometry(t_us=1_008_000, xyz=(0, 0, -2)), 10.008)
     assert s2.z == pytest.approx(2.0) and asm.using_odometry
     # once ODOMETRY flows, the other pair no longer makes States (no interleaving)
-    assert asm.update(MAV.attitude_quaternion_encode(1012, 1, 0, 0, 0, 0, 0, 0)) is None
-    assert asm.update(odometry(t_us=1_004_000)) is None  # older than the last sample
+    assert asm.update(MAV.attitude_quaternion_encode(1012, 1, 0, 0, 0, 0, 0, 0), 10.012) is None
+    assert asm.update(odometry(t_us=1_004_000), 10.013) is None  # older than the last sample
+    assert asm.superseded == 1
     bad = odometry(t_us=1_016_000, xyz=(math.nan, 0, 0))
-    assert asm.update(bad) is None and asm.rejected == 1
+    assert asm.update(bad, 10.016) is None and asm.rejected == 1
     assert asm.vehicle_time == pytest.approx(1.016)
     assert asm.latest is s2
+
+
+def test_one_forged_timestamp_neither_moves_the_clock_nor_stops_the_stream():
+    """A valid frame whose time_usec has one high bit flipped (524 s ahead) is dropped and
+    counted; the genuine samples after it keep flowing and the vehicle time stays theirs."""
+    asm = TelemetryAssembler()
+    wall = 100.0
+    for k in range(200):  # 0.8 s of ODOMETRY at 250 Hz, real time
+        assert asm.update(odometry(t_us=2_000_000 + 4000 * k), wall + 0.004 * k) is not None
+    forged = odometry(t_us=2_000_000 + 4000 * 200 + (1 << 29), xyz=(5, 5, -5))
+    assert asm.update(forged, wall + 0.8) is None
+    assert asm.forged == 1 and asm.vehicle_time == pytest.approx(2.796)
+    for k in range(201, 260):
+        state = asm.update(odometry(t_us=2_000_000 + 4000 * k), wall + 0.004 * k)
+        assert state is not None and state.t == pytest.approx(2.0 + 0.004 * k)
+    assert asm.clock.rate == pytest.approx(1.0, rel=0.05)

@@ -19,6 +19,7 @@ import math
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from offboard.link.clock import VehicleClock
 from offboard.model import frames
 from offboard.model.state import State
 
@@ -88,31 +89,48 @@ class TelemetryAssembler:
     """Feeds on messages; ``update`` returns a fresh State when a new estimator sample is complete.
 
     Once an ODOMETRY has been seen only ODOMETRY makes States, so two sources never interleave.
-    Samples older than the last one (reordered datagrams) are dropped.
+    A sample no newer than the last one (a reordered datagram, or the older samples of a
+    backlog read after the newest) is dropped and counted in ``superseded``; a message whose
+    timestamp the vehicle clock (:class:`offboard.link.clock.VehicleClock`) finds implausible
+    is dropped whole and counted in ``forged``.
     """
 
     def __init__(self):
         self.latest: State | None = None
         self.using_odometry = False
+        self.clock = VehicleClock()
         self._position = None
         self._have_quaternion = False
-        self.vehicle_time = 0.0  # newest vehicle clock seen in any timestamped message [s]
-        self.rejected = 0
+        self.rejected = 0  # estimator samples with NaN fields or an unknown frame
+        self.superseded = 0
+        self.on_superseded = None  # called with the vehicle time of each superseded sample
 
-    def update(self, msg) -> State | None:
+    @property
+    def vehicle_time(self) -> float:
+        """Newest plausible vehicle time seen in any timestamped message [s]."""
+        return 0.0 if self.clock.time is None else self.clock.time
+
+    @property
+    def forged(self) -> int:
+        return self.clock.rejected
+
+    def update(self, msg, wall: float) -> State | None:
+        """Take one message read at ``wall`` (perf_counter seconds); a new State or None."""
         kind = msg.get_type()
         state = None
         if kind == "ODOMETRY":
             self.using_odometry = True
-            self._note_time(msg.time_usec * 1e-6)
+            if not self.clock.accept(msg.time_usec * 1e-6, wall):
+                return None
             state = state_from_odometry(msg)
             if state is None:
                 self.rejected += 1
         elif kind == "LOCAL_POSITION_NED":
-            self._note_time(msg.time_boot_ms * 1e-3)
-            self._position = msg
+            if self.clock.accept(msg.time_boot_ms * 1e-3, wall):
+                self._position = msg
         elif kind in ("ATTITUDE_QUATERNION", "ATTITUDE"):
-            self._note_time(msg.time_boot_ms * 1e-3)
+            if not self.clock.accept(msg.time_boot_ms * 1e-3, wall):
+                return None
             if not self.using_odometry and self._position is not None:
                 if kind == "ATTITUDE_QUATERNION" or not self._have_quaternion:
                     state = state_from_position_and_attitude(self._position, msg)
@@ -121,15 +139,14 @@ class TelemetryAssembler:
         else:
             stamp = getattr(msg, "time_boot_ms", None)
             if isinstance(stamp, int) and kind not in ("SYSTEM_TIME",):
-                self._note_time(stamp * 1e-3)
+                self.clock.accept(stamp * 1e-3, wall)
             return None
         if state is None:
             return None
         if self.latest is not None and state.t <= self.latest.t:
+            self.superseded += 1
+            if self.on_superseded is not None:
+                self.on_superseded(state.t)
             return None
         self.latest = state
         return state
-
-    def _note_time(self, t: float) -> None:
-        if t > self.vehicle_time:
-            self.vehicle_time = t
