@@ -1,4 +1,4 @@
-"""The client's pure core: phases, vehicle status, safety monitors, control ticks, settling."""
+"""The client's pure core: phases, vehicle status, safety monitors, the sample scheduler, settling."""
 
 from __future__ import annotations
 
@@ -7,9 +7,8 @@ import math
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from offboard.client.safety import (
-    LyapunovGrowthMonitor, SafetyLimits, SafetyMonitor, TickScheduler, tilt_angle,
-)
+from offboard.client.safety import LyapunovGrowthMonitor, SafetyLimits, SafetyMonitor, tilt_angle
+from offboard.client.scheduling import SampleScheduler
 from offboard.client.status import (
     TRANSITIONS, EstimateSettled, Phase, PhaseError, VehicleStatus, check_transition,
 )
@@ -118,19 +117,62 @@ def test_lyapunov_monitor_trips_on_sustained_growth_only():
     assert 2.0 <= first * 0.01 <= 2.3 and "grew for" in trips[first]
 
 
-def test_tick_scheduler_runs_at_rate_in_vehicle_time_and_counts_missed():
-    ticks = TickScheduler(250.0)
-    # telemetry at 1 kHz: one step every 4 ms
-    due = [k for k in range(100) if ticks.due(k * 0.001)]
-    assert due == list(range(0, 100, 4)) and ticks.missed == 0
-    # a sample stamped a hair early still counts for its tick
-    jitter = TickScheduler(250.0)
-    stamps = [0.0, 0.0039, 0.0081, 0.0119, 0.016]
-    assert all(jitter.due(t) for t in stamps) and jitter.missed == 0
-    # a gap of 5 periods: 4 ticks missed, then back on the grid
-    gap = TickScheduler(250.0)
-    assert gap.due(0.0) and gap.due(0.004) and gap.due(0.024)
-    assert gap.missed == 4 and not gap.due(0.025) and gap.due(0.028)
+def test_the_loop_follows_telemetry_at_most_at_the_control_rate():
+    # telemetry at 1 kHz, control at 250 Hz: one step every 4 ms, nothing missed
+    fast = SampleScheduler(250.0)
+    due = [k for k in range(100) if fast.due(k * 0.001)]
+    assert due == list(range(0, 100, 4)) and fast.missed == 0
+    # telemetry at 125 Hz (PX4's EKF2 output), control at 250 Hz: every sample is answered and a
+    # period without a sample is the vehicle's pace, not a missed deadline
+    slow = SampleScheduler(250.0)
+    assert all(slow.due(k * 0.008) for k in range(300)) and slow.missed == 0
+    assert slow.telemetry.hz == pytest.approx(125.0) and slow.step_period == pytest.approx(0.008)
+    # a sample stamped a hair early still counts
+    jitter = SampleScheduler(250.0)
+    assert all(jitter.due(t) for t in (0.0, 0.0039, 0.0081, 0.0119, 0.016)) and jitter.missed == 0
+    # a gap in the telemetry is not a miss either
+    gap = SampleScheduler(250.0)
+    assert gap.due(0.0) and gap.due(0.004) and gap.due(0.024) and gap.missed == 0
+
+
+def test_missed_deadlines_are_samples_answered_late_or_overtaken():
+    scheduler = SampleScheduler(250.0)
+    for k in range(10):
+        assert scheduler.due(k * 0.004)
+        scheduler.answered(0.0005, 0.004)
+    scheduler.answered(0.006, 0.004)  # answered after the next sample was due
+    assert scheduler.missed == 1 and scheduler.late == 1
+    # a backlog: the newest sample (0.060) is answered first, the three before it arrive after
+    assert scheduler.due(0.060)
+    for t in (0.048, 0.052, 0.056):
+        scheduler.superseded(t)
+    assert scheduler.overtaken == 3 and scheduler.missed == 4
+    # with control slower than telemetry, a skipped sample that was never due is no miss
+    capped = SampleScheduler(100.0)
+    assert capped.due(0.0) and not capped.due(0.004) and not capped.due(0.008) and capped.due(0.012)
+    capped.superseded(0.004)
+    assert capped.missed == 0
+    assert not capped.due(0.016)  # unanswered by design
+    scheduler.answered(0.01, None)  # period unknown yet: never counted
+    assert scheduler.missed == 4
+
+
+def test_vehicle_status_flies_the_first_autopilot_heard_or_the_one_asked_for():
+    def heartbeat(system, component, kind=mavlink.MAV_TYPE_QUADROTOR, autopilot=mavlink.MAV_AUTOPILOT_PX4):
+        msg = MAV.heartbeat_encode(kind, autopilot, 0, 0, 3)
+        msg._header = mavlink.MAVLink_header(0, srcSystem=system, srcComponent=component)
+        return msg
+
+    anyone = VehicleStatus()
+    assert not anyone.update(heartbeat(255, 190, mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID))
+    assert anyone.system_id is None  # a ground station is not an autopilot
+    assert anyone.update(heartbeat(4, 1))
+    assert (anyone.system_id, anyone.component_id, anyone.heartbeats) == (4, 1, 1)
+    assert not anyone.update(heartbeat(2, 1))  # the second vehicle is heard, not flown
+    assert anyone.heard == {(4, 1), (2, 1)}
+    wanted = VehicleStatus(system_id=2)
+    assert not wanted.update(heartbeat(4, 1)) and wanted.heartbeats == 0
+    assert wanted.update(heartbeat(2, 1)) and wanted.component_id == 1
 
 
 def test_estimate_settled_waits_for_heading_convergence():

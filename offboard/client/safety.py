@@ -1,4 +1,4 @@
-"""Client-side safety monitors and the control tick scheduler: pure, no I/O, no asyncio.
+"""Client-side safety monitors: pure, no I/O, no asyncio.
 
 A monitor looks at one control step (state, reference, command) and returns the reason to
 stop, or None. The client turns a reason into hold or land and exit 1.
@@ -128,36 +128,3 @@ class SafetyMonitor:
         else:
             self._tilt_since = None
         return self.lyapunov.update(t, command.lyapunov)
-
-
-class TickScheduler:
-    """Control ticks in vehicle time: a fresh telemetry sample at or past the next tick runs a step.
-
-    ``tolerance`` (a fraction of the period) absorbs the vehicle's own timestamp jitter so a
-    sample stamped a hair before its tick still counts for it. A sample that arrives after one
-    or more whole ticks have passed counts those ticks as missed deadlines.
-    """
-
-    def __init__(self, rate_hz: float, tolerance: float = 0.1):
-        self.period = 1.0 / float(rate_hz)
-        self.tolerance = tolerance * self.period
-        self.next_tick: float | None = None
-        self.ticks = 0
-        self.missed = 0
-
-    def reset(self) -> None:
-        self.next_tick = None
-
-    def due(self, t: float) -> bool:
-        if self.next_tick is None:
-            self.next_tick = t + self.period
-            self.ticks += 1
-            return True
-        late = t - (self.next_tick - self.tolerance)
-        if late < 0.0:
-            return False
-        skipped = int(late // self.period)
-        self.missed += skipped
-        self.next_tick += (skipped + 1) * self.period
-        self.ticks += 1
-        return True

@@ -33,7 +33,7 @@ TRANSITIONS: dict[Phase, frozenset[Phase]] = {
     Phase.STREAMING: frozenset({Phase.SWITCHING}),
     Phase.SWITCHING: frozenset({Phase.ARMING}),
     Phase.ARMING: frozenset({Phase.FLYING}),
-    Phase.FLYING: frozenset({Phase.SPOOL_DOWN}),
+    Phase.FLYING: frozenset({Phase.SPOOL_DOWN, Phase.DISARMING}),  # DISARMING: AUTO.LAND lands it
     Phase.SPOOL_DOWN: frozenset({Phase.DISARMING}),
     Phase.DISARMING: frozenset({Phase.DONE}),
     Phase.DONE: frozenset(),
@@ -61,10 +61,16 @@ def check_transition(current: Phase, new: Phase) -> Phase:
 
 @dataclass
 class VehicleStatus:
-    """HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE, AUTOPILOT_VERSION of the autopilot we fly."""
+    """HEARTBEAT, SYS_STATUS, EXTENDED_SYS_STATE, AUTOPILOT_VERSION of the autopilot we fly.
 
-    system_id: int = 1
-    component_id: int = 1
+    ``system_id`` None means "the first autopilot heard": the first HEARTBEAT from a component
+    that is an autopilot (not a ground station, not MAV_AUTOPILOT_INVALID) picks the system and
+    component; until then no message is of interest. ``heard`` keeps every autopilot heard,
+    for the message when the one asked for never speaks.
+    """
+
+    system_id: int | None = None
+    component_id: int | None = None
     heartbeats: int = 0
     custom_mode: int = 0
     base_mode: int = 0
@@ -77,13 +83,21 @@ class VehicleStatus:
     mode_history: list[str] = field(default_factory=list)
     status_texts: list[str] = field(default_factory=list)
 
+    heard: set[tuple[int, int]] = field(default_factory=set)
+
     def update(self, msg) -> bool:
         """Take one message; True if it was from our autopilot and of interest."""
-        if msg.get_srcSystem() != self.system_id:
-            return False
         kind = msg.get_type()
+        if kind == "HEARTBEAT" and _is_autopilot(msg):
+            self.heard.add((msg.get_srcSystem(), msg.get_srcComponent()))
+            if self.system_id is None:
+                self.system_id = msg.get_srcSystem()
+            if self.component_id is None and msg.get_srcSystem() == self.system_id:
+                self.component_id = msg.get_srcComponent()
+        if self.system_id is None or msg.get_srcSystem() != self.system_id:
+            return False
         if kind == "HEARTBEAT":
-            if msg.get_srcComponent() != self.component_id or msg.type == mavlink.MAV_TYPE_GCS:
+            if msg.get_srcComponent() != self.component_id or not _is_autopilot(msg):
                 return False
             self.heartbeats += 1
             self.autopilot_type = msg.autopilot
@@ -132,6 +146,11 @@ class VehicleStatus:
     @property
     def accepts_actuator_targets(self) -> bool:
         return self.capabilities is not None and bool(self.capabilities & px4.CAPABILITY_SET_ACTUATOR_TARGET)
+
+
+def _is_autopilot(heartbeat) -> bool:
+    return (heartbeat.autopilot != mavlink.MAV_AUTOPILOT_INVALID
+            and heartbeat.type not in (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER))
 
 
 class EstimateSettled:
