@@ -9,6 +9,7 @@ home of those mode numbers, their names, the packing, and the capability/health 
 from __future__ import annotations
 
 import enum
+import struct
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -75,3 +76,34 @@ def mode_name(main_mode: int, sub_mode: int = 0) -> str:
 
 _MAIN_NAMES = {int(mode): mode.name for mode in MainMode}
 _AUTO_NAMES = {int(mode): mode.name for mode in AutoSubMode}
+
+
+# PARAM_VALUE / PARAM_SET carry every value in a float field. PX4 copies the bytes of integer
+# parameters into it ("bytewise", MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE) instead of
+# converting the number: INT32 4 travels as the float whose bits are 0x00000004.
+_INTEGER_PARAM_FORMATS = {
+    mavlink.MAV_PARAM_TYPE_UINT8: "<B",
+    mavlink.MAV_PARAM_TYPE_INT8: "<b",
+    mavlink.MAV_PARAM_TYPE_UINT16: "<H",
+    mavlink.MAV_PARAM_TYPE_INT16: "<h",
+    mavlink.MAV_PARAM_TYPE_UINT32: "<I",
+    mavlink.MAV_PARAM_TYPE_INT32: "<i",
+}
+
+
+def param_from_wire(raw: float, param_type: int) -> float:
+    """The number a bytewise-encoded PARAM_VALUE.param_value stands for."""
+    fmt = _INTEGER_PARAM_FORMATS.get(int(param_type))
+    if fmt is None:
+        return float(raw)
+    size = struct.calcsize(fmt)
+    return float(struct.unpack(fmt, struct.pack("<f", raw)[:size])[0])
+
+
+def param_to_wire(value: float, param_type: int) -> float:
+    """The float that carries ``value`` bytewise (the inverse of :func:`param_from_wire`)."""
+    fmt = _INTEGER_PARAM_FORMATS.get(int(param_type))
+    if fmt is None:
+        return float(value)
+    packed = struct.pack(fmt, int(value)).ljust(4, b"\0")
+    return struct.unpack("<f", packed)[0]
