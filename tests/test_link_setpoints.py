@@ -89,3 +89,69 @@ def test_actuators_hover_is_every_motor_at_hover_command():
     right = [i for i, r in enumerate(params.rotors) if r.y < 0]
     left = [i for i, r in enumerate(params.rotors) if r.y > 0]
     assert min(rolled[i] for i in left) > hover > max(rolled[i] for i in right)
+
+
+def _px4_attitude_rates(q_ned_frd, qd_ned_frd, yaw_rate_ned, gains, yaw_weight):
+    """PX4's mc_att_control AttitudeControl::update in NED/FRD, written from its documented
+    equations: tilt-first reduced attitude, the yaw error scaled by the yaw weight and the yaw
+    gain divided by it (setProportionalGain), 2 q_e,xyz times the gains, plus the yaw-rate
+    feed-forward about the vertical. An independent model for the lead test."""
+    from offboard.model import frames
+
+    def z_axis(q):
+        return frames.quaternion_rotate(q, (0.0, 0.0, 1.0))
+
+    e_z, e_z_d = z_axis(q_ned_frd), z_axis(qd_ned_frd)
+    dot = sum(a * b for a, b in zip(e_z, e_z_d))
+    cross = (e_z[1] * e_z_d[2] - e_z[2] * e_z_d[1], e_z[2] * e_z_d[0] - e_z[0] * e_z_d[2],
+             e_z[0] * e_z_d[1] - e_z[1] * e_z_d[0])
+    tilt = frames.quaternion_normalize((1.0 + dot, *cross))
+    qd_red = frames.quaternion_multiply(tilt, q_ned_frd)
+    q_mix = frames.quaternion_multiply(frames.quaternion_conjugate(qd_red), qd_ned_frd)
+    if q_mix[0] < 0:
+        q_mix = tuple(-v for v in q_mix)
+    qd = frames.quaternion_multiply(qd_red, (math.cos(yaw_weight * math.acos(min(1.0, q_mix[0]))), 0.0, 0.0,
+                                            math.sin(yaw_weight * math.asin(max(-1.0, min(1.0, q_mix[3]))))))
+    qe = frames.quaternion_multiply(frames.quaternion_conjugate(q_ned_frd), qd)
+    if qe[0] < 0:
+        qe = tuple(-v for v in qe)
+    k = (gains[0], gains[1], gains[2] / yaw_weight)
+    down_body = frames.quaternion_rotate(frames.quaternion_conjugate(q_ned_frd), (0.0, 0.0, 1.0))
+    return tuple(2.0 * qe[i + 1] * k[i] + down_body[i] * yaw_rate_ned for i in range(3))
+
+
+@pytest.mark.parametrize("attitude, rates", [
+    ((0.0, 0.0, 0.3), (0.4, -0.3, 0.0)),
+    ((0.3, -0.2, 2.0), (-0.6, 0.5, 0.2)),
+    ((-0.25, 0.35, -1.0), (0.2, 0.8, -0.5)),
+])
+def test_led_attitude_makes_px4s_attitude_loop_command_the_laws_body_rates(attitude, rates):
+    """In attitude mode the setpoint is led so that PX4's own P loop (MC_ROLL_P 4, MC_PITCH_P 4,
+    MC_YAW_P 2.8, MC_YAW_WEIGHT 0.4, as PX4 SIH reports) asks for the body rates the law wants."""
+    from offboard.link.setpoints import AttitudeLoop
+    from offboard.model import frames
+    from offboard.model.state import State
+
+    params = load_params("px4_sih")
+    encoder = SetpointEncoder("attitude", params)
+    encoder.attitude_loop = AttitudeLoop.from_parameters({"MC_ROLL_P": 4.0, "MC_PITCH_P": 4.0, "MC_YAW_P": 2.8})
+    state = State(roll=attitude[0], pitch=attitude[1], yaw=attitude[2])
+    msg = _wire(encoder.encode(MAV, Command(thrust=params.hover_thrust, attitude=(0, 0, 0), body_rates=rates),
+                               9, state))
+    assert msg.type_mask == TYPE_MASK_ATTITUDE == 3
+    q_now = frames.attitude_enu_flu_to_ned_frd_quaternion(*attitude)
+    px4_rates = _px4_attitude_rates(q_now, tuple(msg.q), msg.body_yaw_rate, (4.0, 4.0, 2.8), 0.4)
+    assert frames.body_rates_frd_to_flu(*px4_rates) == pytest.approx(rates, abs=0.03)
+    # the heading-rate feed-forward is the law's Euler yaw rate, in NED
+    heading_rate = frames.body_rates_to_euler_rates(*attitude[:2], *rates)[2]
+    assert msg.body_yaw_rate == pytest.approx(-heading_rate, abs=1e-6)
+
+
+def test_without_the_vehicles_gains_the_attitude_target_is_sent_as_it_is():
+    from offboard.model.state import State
+
+    params = load_params("px4_sih")
+    encoder = SetpointEncoder("attitude", params)
+    msg = _wire(encoder.encode(MAV, Command(thrust=5.0, attitude=(0.0, 0.0, math.pi / 2), body_rates=(1, 1, 1)),
+                               9, State(roll=0.3)))
+    assert tuple(msg.q) == pytest.approx((1.0, 0.0, 0.0, 0.0), abs=1e-6) and msg.body_yaw_rate == 0.0

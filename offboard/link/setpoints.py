@@ -1,7 +1,11 @@
 """Command -> MAVLink setpoint: the one place where a control law's output leaves for the vehicle.
 
-- ``attitude``: SET_ATTITUDE_TARGET, type_mask 7 (ignore body rates): quaternion (w, x, y, z)
-  of body FRD relative to NED from the Command's attitude target, plus normalised thrust.
+- ``attitude``: SET_ATTITUDE_TARGET, type_mask 3 (ignore body roll and pitch rates): quaternion
+  (w, x, y, z) of body FRD relative to NED, the heading rate as ``body_yaw_rate`` (PX4 adds it as
+  a feed-forward about the vertical), plus normalised thrust. Without an :class:`AttitudeLoop`
+  the quaternion is the Command's attitude target; with one (the vehicle's attitude gains, read
+  from its parameters) it is led so that the vehicle's attitude P loop commands the law's body
+  rates (:func:`led_attitude`).
 - ``rates``: SET_ATTITUDE_TARGET, type_mask 128 (ignore attitude): body rates FRD from the
   Command's body-rate target, plus normalised thrust.
 - ``actuators``: the Command's thrust and torques through ``mixers.mixer_for(params)`` to
@@ -16,6 +20,7 @@ Normalised thrust always comes from ``offboard.model.thrust.normalized_from_coll
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 from offboard.errors import InputError
 from offboard.model import frames
@@ -24,7 +29,7 @@ from offboard.model.thrust import normalized_from_collective
 
 SETPOINT_MODES = ("attitude", "rates", "actuators")
 
-TYPE_MASK_ATTITUDE = 7  # ignore body roll, pitch and yaw rates
+TYPE_MASK_ATTITUDE = 3  # ignore body roll and pitch rates; body_yaw_rate is the heading-rate feed-forward
 TYPE_MASK_RATES = 128  # ignore the attitude quaternion
 ACTUATOR_GROUP = 0
 
@@ -39,12 +44,60 @@ def _check_finite(name: str, values) -> None:
             raise NonFiniteCommand(f"non-finite {name} in the control law's command: {tuple(values)}")
 
 
-def attitude_setpoint(command, params: VehicleParams) -> tuple[tuple[float, float, float, float], float]:
-    """(quaternion w, x, y, z NED->FRD, normalised thrust) for SET_ATTITUDE_TARGET type_mask 7."""
+@dataclass(frozen=True, slots=True)
+class AttitudeLoop:
+    """The vehicle's attitude controller as an attitude setpoint meets it: PX4's quaternion P
+    law (mc_att_control ``AttitudeControl``), ``omega_sp = K 2 q_e,xyz + R^T e_z psi'_ff``, with
+    the yaw error scaled by ``MC_YAW_WEIGHT`` and the yaw gain divided by it
+    (``setProportionalGain``), so that for small errors the gains are MC_ROLL_P, MC_PITCH_P and
+    MC_YAW_P [1/s] about body x, y and z."""
+
+    roll_p: float
+    pitch_p: float
+    yaw_p: float
+
+    @classmethod
+    def from_parameters(cls, values) -> "AttitudeLoop | None":
+        """From the vehicle's MC_ROLL_P, MC_PITCH_P, MC_YAW_P; None unless all three are positive."""
+        gains = [values.get(name) for name in ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P")]
+        if any(g is None or not math.isfinite(g) or g <= 0.0 for g in gains):
+            return None
+        return cls(*gains)
+
+
+def led_attitude(state, body_rates, heading_rate: float, loop: AttitudeLoop):
+    """The FLU->ENU attitude quaternion to send so that the vehicle's attitude P loop commands
+    ``body_rates`` (FLU [rad/s]) from the attitude ``state`` is in, ``heading_rate`` [rad/s,
+    ENU] being sent as its feed-forward.
+
+    The loop answers an attitude error ``delta`` (a small rotation vector, body axes) with
+    ``K delta``; so the setpoint is the current attitude turned by ``delta = w / K`` with ``w``
+    the body rates minus the feed-forward's share ``R^T e_up heading_rate``.
+    """
+    q = frames.euler_to_quaternion(state.roll, state.pitch, state.yaw)
+    up_x, up_y, up_z = frames.quaternion_rotate(frames.quaternion_conjugate(q), (0.0, 0.0, 1.0))
+    p, q_rate, r = body_rates
+    delta = ((p - up_x * heading_rate) / loop.roll_p,
+             (q_rate - up_y * heading_rate) / loop.pitch_p,
+             (r - up_z * heading_rate) / loop.yaw_p)
+    return frames.quaternion_multiply(q, frames.quaternion_from_rotation_vector(delta))
+
+
+def attitude_setpoint(command, params: VehicleParams, state=None, loop: AttitudeLoop | None = None
+                      ) -> tuple[tuple[float, float, float, float], float, float]:
+    """(quaternion w, x, y, z NED->FRD, NED heading rate [rad/s], normalised thrust) for
+    SET_ATTITUDE_TARGET type_mask 3; led through ``loop`` when both it and ``state`` are given."""
     _check_finite("attitude", command.attitude)
     _check_finite("thrust", (command.thrust,))
-    q = frames.attitude_enu_flu_to_ned_frd_quaternion(*command.attitude)
-    return tuple(float(v) for v in q), float(normalized_from_collective(params, command.thrust))
+    if loop is None or state is None:
+        q = frames.attitude_enu_flu_to_ned_frd_quaternion(*command.attitude)
+        heading_rate = 0.0
+    else:
+        _check_finite("body rates", command.body_rates)
+        heading_rate = frames.body_rates_to_euler_rates(state.roll, state.pitch, *command.body_rates)[2]
+        q = frames.enu_flu_to_ned_frd_quaternion(led_attitude(state, command.body_rates, heading_rate, loop))
+    return (tuple(float(v) for v in q), float(frames.yaw_rate_enu_to_ned(heading_rate)),
+            float(normalized_from_collective(params, command.thrust)))
 
 
 def rates_setpoint(command, params: VehicleParams) -> tuple[tuple[float, float, float], float]:
@@ -56,7 +109,12 @@ def rates_setpoint(command, params: VehicleParams) -> tuple[tuple[float, float, 
 
 
 class SetpointEncoder:
-    """Builds the setpoint message for one mode; ``encode(mav, command, time_boot_ms)``."""
+    """Builds the setpoint message for one mode; ``encode(mav, command, time_boot_ms, state)``.
+
+    ``attitude_loop`` (attitude mode only) is the vehicle's attitude controller, known once its
+    gains have been read; ``target_system``/``target_component`` are set when the autopilot has
+    been heard.
+    """
 
     def __init__(self, mode: str, params: VehicleParams, target_system: int = 1, target_component: int = 1):
         if mode not in SETPOINT_MODES:
@@ -65,6 +123,7 @@ class SetpointEncoder:
         self.params = params
         self.target_system = target_system
         self.target_component = target_component
+        self.attitude_loop: AttitudeLoop | None = None
         self.mixer = None
         if mode == "actuators":
             from mixers import mixer_for
@@ -72,12 +131,12 @@ class SetpointEncoder:
             self.mixer = mixer_for(params)  # compiles its kernels now, not in the loop
         self.last_motor_commands: tuple[float, ...] = ()
 
-    def encode(self, mav, command, time_boot_ms: int):
+    def encode(self, mav, command, time_boot_ms: int, state=None):
         if self.mode == "attitude":
-            q, thrust = attitude_setpoint(command, self.params)
+            q, heading_rate, thrust = attitude_setpoint(command, self.params, state, self.attitude_loop)
             return mav.set_attitude_target_encode(
                 time_boot_ms, self.target_system, self.target_component, TYPE_MASK_ATTITUDE,
-                list(q), 0.0, 0.0, 0.0, thrust,
+                list(q), 0.0, 0.0, heading_rate, thrust,
             )
         if self.mode == "rates":
             rates, thrust = rates_setpoint(command, self.params)
@@ -99,7 +158,7 @@ class SetpointEncoder:
         return (motors + [0.0] * 8)[:8]
 
     def idle(self, mav, time_boot_ms: int, yaw: float = 0.0):
-        """A harmless setpoint for the stream before arming: level, current yaw, zero thrust."""
+        """A harmless setpoint for the stream before arming: level, the given yaw, zero thrust."""
         from offboard.control.base import Command
 
         return self.encode(mav, Command(thrust=0.0, attitude=(0.0, 0.0, yaw)), time_boot_ms)

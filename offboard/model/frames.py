@@ -183,6 +183,16 @@ def quaternion_normalize(q: Sequence[float]) -> Quaternion:
     return (w / norm, x / norm, y / norm, z / norm)
 
 
+def quaternion_from_rotation_vector(v: Sequence[float]) -> Quaternion:
+    """The rotation by |v| radians about v / |v| (the exponential map; identity for v = 0)."""
+    vx, vy, vz = v
+    angle = math.sqrt(vx * vx + vy * vy + vz * vz)
+    if angle < 1e-12:
+        return (1.0, 0.5 * vx, 0.5 * vy, 0.5 * vz)
+    s = math.sin(0.5 * angle) / angle
+    return (math.cos(0.5 * angle), vx * s, vy * s, vz * s)
+
+
 def quaternion_rotate(q: Sequence[float], v: Sequence[float]) -> Vector3:
     """q v q* for a unit quaternion q and a 3-vector v."""
     w, x, y, z = q
@@ -336,6 +346,11 @@ def yaw_enu_to_ned(yaw: float) -> float:
 def yaw_ned_to_enu(yaw: float) -> float:
     """Heading: NED yaw -> ENU yaw (the same map; it is an involution)."""
     return wrap_angle(0.5 * math.pi - yaw)
+
+
+def yaw_rate_enu_to_ned(rate: float) -> float:
+    """Heading rate: counter-clockwise (ENU) -> clockwise seen from above (NED). An involution."""
+    return -rate
 
 
 def body_rates_flu_to_frd(p: float, q: float, r: float) -> Vector3:
