@@ -146,18 +146,25 @@ def build_timeline(mission: Mission, start_position: Vec3, start_yaw: float) -> 
     end = takeoff.at(takeoff.duration)
     for segment in mission.segments:
         end = builder.add(segment, end)
-    # land: come to rest if still moving, descend to the start altitude, settle on the ground
+    # land: come to rest if still moving, descend to crawl_height above the start, then crawl on
+    # below it until touchdown (the flight ends there, offboard.client.landing), settle at the bottom
+    land = mission.land
     land_pieces = []
     if not _is_at_rest(end):
         stop = fit_transition(end, lambda T: stop_point(end, T), limits.max_speed, limits.max_acceleration, 1.0)
         land_pieces.append(stop)
         end = stop.at(stop.duration)
     x, y, z = end.position
-    height = z - start_position[2]
-    if height > 0.0:
-        descent = rest_to_rest_duration(height, mission.land.speed, limits.max_acceleration, "min_snap")
-        land_pieces.append(Move(end.position, (x, y, start_position[2]), descent, end.yaw, end.yaw))
-    land_pieces.append(Hover((x, y, start_position[2]), end.yaw, mission.land.settle))
+    crawl_top = start_position[2] + land.crawl_height
+    if z > crawl_top:
+        descent = rest_to_rest_duration(z - crawl_top, land.speed, limits.max_acceleration, "min_snap")
+        land_pieces.append(Move(end.position, (x, y, crawl_top), descent, end.yaw, end.yaw))
+        z = crawl_top
+    bottom = start_position[2] - land.ground_search
+    if z > bottom:
+        crawl = rest_to_rest_duration(z - bottom, land.crawl_speed, limits.max_acceleration, "min_snap")
+        land_pieces.append(Move((x, y, z), (x, y, bottom), crawl, end.yaw, end.yaw))
+    land_pieces.append(Hover((x, y, min(z, bottom)), end.yaw, land.settle))
     builder.pieces.append(("land", Chain(land_pieces)))
     return Timeline(builder.pieces)
 

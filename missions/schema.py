@@ -54,7 +54,13 @@ class Limits(_Strict):
 
 class Land(_Strict):
     speed: Positive = Field(0.5, description="peak descent speed [m/s]")
-    settle: NonNegative = Field(1.0, description="time held on the ground at the end [s]")
+    settle: NonNegative = Field(1.0, description="time held at the bottom of the descent [s]")
+    crawl_height: NonNegative = Field(
+        0.3, description="height above the take-off point where the descent slows to crawl_speed [m]")
+    crawl_speed: Positive = Field(0.25, description="peak speed of the last part of the descent [m/s]")
+    ground_search: NonNegative = Field(
+        1.0, description="how far below the take-off height the descent goes on until touchdown is "
+        "detected: the height estimate drifts in flight [m]")
 
 
 class HoverSegment(_Strict):

@@ -27,7 +27,13 @@ def test_every_bundled_mission_loads_and_flies_continuously():
         vel = np.array([p.velocity for p in points])
         assert np.max(np.abs(np.diff(pos, axis=0))) < 0.004 * 3.5, name
         assert np.max(np.abs(np.diff(vel, axis=0))) < 0.004 * 5.0, name
-        assert pos[0] == pytest.approx((0, 0, 0)) and timeline.at(timeline.duration)[1].position[2] == pytest.approx(0)
+        # the descent goes on below the take-off height until touchdown ends the flight, and it
+        # passes the take-off height at no more than the crawl speed
+        assert pos[0] == pytest.approx((0, 0, 0))
+        assert timeline.at(timeline.duration)[1].position[2] == pytest.approx(-mission.land.ground_search)
+        land_start = next(start for seg, start, _ in timeline.segments if seg == "land")
+        descending = [v for (t, v) in zip(ts, vel[:, 2]) if t > land_start and abs(pos[int(t / 0.004), 2]) < 0.05]
+        assert descending and min(descending) >= -mission.land.crawl_speed - 1e-9, name
         assert any(line.startswith("  total") for line in describe(mission))
 
 

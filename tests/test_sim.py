@@ -25,9 +25,12 @@ def test_hover_mission_holds_within_a_centimetre_and_lands():
     assert hover["duration"] == pytest.approx(10.0, abs=0.01)
     assert hover["position_rmse"] < 0.01 and hover["position_max_error"] < 0.02
     assert summary["overall"]["max_tilt"] < math.radians(5)
-    # one row per 250 Hz control step, from t = 0 to the end of the timeline
+    # one row per 250 Hz control step, from t = 0 to touchdown, which ends the flight before the
+    # descent reaches its bottom (land.ground_search below the take-off height)
     duration = log.meta["duration"]
-    assert len(log) == math.floor(duration * 250 + 1e-9) + 1
+    t_end = log.column("t")[-1]
+    assert log.meta["touchdown"] and t_end < duration - 1.0
+    assert len(log) == round(t_end * 250) + 1
     assert log.column("t")[1] == pytest.approx(0.004)
     assert log.column("segment")[0] == "takeoff" and log.column("segment")[-1] == "land"
     assert log.column("z")[-1] == pytest.approx(0.0, abs=0.02)  # back on the ground
@@ -99,7 +102,8 @@ def test_sensor_noise_is_seeded():
     a = simulate(_short_hover(1.0), sensor_noise=noise, seed=1)
     b = simulate(_short_hover(1.0), sensor_noise=noise, seed=1)
     c = simulate(_short_hover(1.0), sensor_noise=noise, seed=2)
-    assert (a.column("x") == b.column("x")).all() and not (a.column("x") == c.column("x")).all()
+    n = min(len(a), len(c))  # the noise moves the moment of touchdown, which ends the flight
+    assert (a.column("x") == b.column("x")).all() and not (a.column("x")[:n] == c.column("x")[:n]).all()
     assert a.summary()["segments"]["hover"]["position_max_error"] < 0.1
 
 
@@ -116,5 +120,9 @@ def test_every_bundled_mission_flies_within_its_limits(name):
     log = simulate(load_mission(name))
     meta = log.meta
     assert meta["diverged"] is None and meta["limits_exceeded"] == []
-    assert meta["max_position_error"] < 0.05 and meta["max_tilt"] < math.radians(25)
+    segments = log.summary()["segments"]
+    # in the air within 5 cm; on touchdown the descending reference is a little below the ground
+    assert max(s["position_max_error"] for n, s in segments.items() if n != "land") < 0.05
+    assert segments["land"]["position_max_error"] < 0.2 and meta["max_tilt"] < math.radians(25)
     assert log.column("segment")[-1] == "land" and log.column("z")[-1] == pytest.approx(0.0, abs=0.02)
+    assert meta["touchdown"]

@@ -1,0 +1,51 @@
+"""Touchdown detection: the descent ends where the ground is, not where the estimate started."""
+
+from __future__ import annotations
+
+from offboard.client.landing import TouchdownDetector
+from offboard.model.state import State
+from offboard.trajectory.base import ReferencePoint
+
+HOVER = 9.81
+
+
+def _descend(detector, ground: float, thrust_on_ground: float, steps: int = 500, dt: float = 0.008):
+    """A reference descending at 0.25 m/s from 0.5 m; the vehicle follows it until the ground."""
+    for k in range(steps):
+        t = k * dt
+        z_ref = 0.5 - 0.25 * t
+        z = max(z_ref, ground)
+        vz = -0.25 if z > ground else 0.0
+        thrust = HOVER if z > ground else thrust_on_ground
+        if detector.update(t, State(t=t, z=z, vz=vz), ReferencePoint(position=(0.0, 0.0, z_ref)), thrust, False):
+            return t
+    return None
+
+
+def test_ground_above_the_takeoff_height_is_found_within_a_fraction_of_a_second():
+    detector = TouchdownDetector(HOVER)
+    t = _descend(detector, ground=0.3, thrust_on_ground=0.5 * HOVER)
+    contact = (0.5 - 0.3) / 0.25
+    assert t is not None and contact < t < contact + 0.6
+    assert detector.touched.startswith("ground contact")
+
+
+def test_a_vehicle_that_still_holds_its_weight_is_not_on_the_ground():
+    detector = TouchdownDetector(HOVER)
+    assert _descend(detector, ground=0.3, thrust_on_ground=HOVER) is None
+
+
+def test_a_sinking_vehicle_is_not_on_the_ground():
+    detector = TouchdownDetector(HOVER)
+    for k in range(200):
+        t = k * 0.008
+        state = State(t=t, z=1.0 - 0.5 * t, vz=-0.5)
+        assert not detector.update(t, state, ReferencePoint(position=(0.0, 0.0, state.z - 0.2)), 0.3 * HOVER, None)
+
+
+def test_the_autopilots_land_detector_is_believed_at_once():
+    detector = TouchdownDetector(HOVER)
+    assert detector.update(0.0, State(z=0.4), ReferencePoint(position=(0.0, 0.0, 0.4)), HOVER, True)
+    assert "land detector" in detector.touched
+    detector.reset()
+    assert not detector.touched
