@@ -34,6 +34,7 @@ from typing import Callable
 
 import numpy as np
 
+from offboard.client.landing import TouchdownDetector
 from offboard.errors import InputError
 from offboard.log import FlightLog
 from offboard.model.state import State
@@ -102,16 +103,31 @@ def _substeps(physics_dt: float, control_rate_hz: float) -> int:
     return n
 
 
+# The laws bound their tilt this far below the mission's abort limit (``limits.max_tilt``), so
+# that a law at its own bound never trips the client's tilt monitor.
+TILT_MARGIN = math.radians(5.0)
+# The gain that bounds each law's tilt (PX4's name for the baseline).
+_TILT_GAINS = {"pid": "mpc_tiltmax_air"}
+
+
 def make_mission_controller(mission, controller=None):
     """``None``: the mission's controller and gains; a name: that law (the mission's gains if it
-    is the mission's law, else defaults); or a ready Controller. Nominal params: the mission's."""
-    from offboard.control import make_controller
+    is the mission's law, else defaults); or a ready Controller. Nominal params: the mission's.
+
+    The law's tilt bound is kept :data:`TILT_MARGIN` below the mission's ``max_tilt``."""
+    from offboard.control import default_gains, make_controller
 
     if controller is not None and not isinstance(controller, str):
         return controller
     name = controller or mission.controller
+    gains = dict(mission.gains or {}) if name == mission.controller else {}
     try:
-        return make_controller(name, mission.vehicle, mission.gains if name == mission.controller else None)
+        key = _TILT_GAINS.get(name, "max_tilt")
+        law_tilt = gains.get(key, default_gains(name, mission.vehicle)[key])
+        ceiling = mission.limits.max_tilt - TILT_MARGIN
+        if isinstance(law_tilt, (int, float)) and ceiling > 0.0 and law_tilt > ceiling:
+            gains[key] = ceiling
+        return make_controller(name, mission.vehicle, gains or None)
     except InputError as error:
         raise InputError(f"{mission.source}: controller {name} / gains: {error}") from None
 
@@ -163,6 +179,7 @@ def simulate(
         noise = noise.tolist()  # plain floats in the loop
     zero_force = (0.0, 0.0, 0.0)
     linear_drag = plant.linear_drag
+    touchdown = TouchdownDetector(nominal.hover_thrust)
 
     log: FlightLog | None = None
     diverged = ""
@@ -192,6 +209,8 @@ def simulate(
             diverged = f"t = {t:.3f} s: {error}"
             break
         log.record(t, segment, state, reference, command, motors)
+        if segment == "land" and touchdown.update(t, seen, reference, command.thrust, None):
+            break  # on the ground: the flight ends as the offboard client ends it
         if abs(state.x) + abs(state.y) + abs(state.z) > 1e3 or not math.isfinite(state.x + state.roll + state.p):
             diverged = f"t = {t:.3f} s: state left the flight volume or is not finite"
             break
@@ -237,5 +256,6 @@ def simulate(
         "max_tilt": worst_tilt,
         "limits_exceeded": exceeded,  # the mission limits the offboard client would abort on
         "segments": [[name, start, duration] for name, start, duration in timeline.segments],
+        "touchdown": touchdown.touched or None,
     }
     return log

@@ -34,6 +34,8 @@ def register(subparsers) -> None:
     parser.add_argument("mission", help="bundled mission name (hover, step, circle, figure8, waypoints) or a file")
     parser.add_argument("--connect", metavar="URL",
                         help="udpin://HOST:PORT or udpout://HOST:PORT of a PX4 vehicle; default: start the mock")
+    parser.add_argument("--sysid", type=int, metavar="N",
+                        help="MAVLink system id of the autopilot to fly (default: the first autopilot heard)")
     parser.add_argument("--controller", help="override the mission's control law")
     parser.add_argument("--setpoint", choices=SETPOINT_CHOICES, help="override the mission's setpoint mode")
     parser.add_argument("--vehicle", metavar="PRESET|FILE", help="override the mission's vehicle parameters")
@@ -50,10 +52,10 @@ def register(subparsers) -> None:
 def prepare(args):
     """Everything that can be wrong with the input, checked before any socket is opened."""
     from missions import load_mission
-    from offboard.control import make_controller
     from offboard.link.url import parse_url
     from offboard.model.params import load_params
     from offboard.mqtt import parse_mqtt_url
+    from offboard.sim import make_mission_controller
 
     mission = load_mission(args.mission)
     if args.vehicle:
@@ -66,11 +68,13 @@ def prepare(args):
         mission = mission.replace(setpoint=args.setpoint)
     if not (math.isfinite(args.speed) and 0.0 < args.speed <= 1000.0):
         raise InputError(f"--speed {args.speed:g}: expected a factor in (0, 1000]")
+    if args.sysid is not None and not 1 <= args.sysid <= 255:
+        raise InputError(f"--sysid {args.sysid}: expected a MAVLink system id in 1..255")
     address = parse_url(args.connect) if args.connect else None
     if address is not None and args.speed != 1.0:
         raise InputError("--speed applies to the embedded mock vehicle only; not with --connect")
     mqtt = parse_mqtt_url(args.mqtt) if args.mqtt else None
-    controller = make_controller(mission.controller, mission.vehicle, mission.gains or None)
+    controller = make_mission_controller(mission)
     log_dir = Path(args.log_dir) if args.log_dir else Path("logs") / f"{mission.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     return mission, controller, address, mqtt, log_dir
 
@@ -174,7 +178,12 @@ def _remote_command_handler(client, bridge):
     return on_command
 
 
-async def _fly(mission, controller, address, mqtt, log_dir: Path, speed: float, flight_log, tlog, state: dict):
+def _print_notice(line: str) -> None:
+    print(f"fly: {line}", file=sys.stderr, flush=True)
+
+
+async def _fly(mission, controller, address, mqtt, log_dir: Path, speed: float, flight_log, tlog, state: dict,
+               sysid: int | None = None):
     from offboard.client import ClientOptions, OffboardClient
     from offboard.link.transport import MavlinkLink
     from offboard.link.url import LinkAddress
@@ -186,28 +195,35 @@ async def _fly(mission, controller, address, mqtt, log_dir: Path, speed: float, 
     vehicle = None
     status = StatusLine()
     try:
-        options = ClientOptions()
+        options = ClientOptions(target_system=sysid)
         if embedded:
             params_file = log_dir / "vehicle.yaml"
             vehicle = EmbeddedVehicle(params_file, link.local_port, speed, log_dir / "vehicle.log")
             options.connect_timeout = 60.0  # the mock's first heartbeat waits for its imports and JIT
-        client = OffboardClient(link, mission, controller, options=options, flight_log=flight_log)
+        client = OffboardClient(link, mission, controller, options=options, flight_log=flight_log,
+                                on_notice=_print_notice)
         state["client"] = client
         loop.add_signal_handler(signal.SIGINT, client.request_stop)
         loop.add_signal_handler(signal.SIGTERM, client.request_stop, "terminated (SIGTERM): landing")
-        if mqtt is not None:
-            bridge = MqttBridge(mqtt, system_id=client.options.target_system)
+        def start_bridge(system_id: int):
+            bridge = MqttBridge(mqtt, system_id=system_id)
             bridge.on_command = _remote_command_handler(client, bridge)
             bridge.start()  # connects and retries in the background: a missing broker never delays us
             state["bridge"] = bridge
-        bridge = state.get("bridge")
-        period = 0.125 if bridge is None else min(0.125, bridge.period)
+            return bridge
+
+        # the topics carry the system id: known now, or once the first autopilot is heard
+        bridge = start_bridge(sysid) if mqtt is not None and sysid is not None else None
+        period = 0.125 if mqtt is None else 0.05
 
         async def watch():
+            nonlocal bridge
             previous = {"phase": None, "mode": None}
             while True:
                 live = client.live_status()
                 status.update(live)
+                if bridge is None and mqtt is not None and client.status.system_id is not None:
+                    bridge = start_bridge(client.status.system_id)
                 if bridge is not None:
                     _publish(bridge, client, live, previous)
                 if vehicle is not None and vehicle.exit_code is not None:
@@ -229,16 +245,19 @@ async def _fly(mission, controller, address, mqtt, log_dir: Path, speed: float, 
         watcher = loop.create_task(watch())
         try:
             result = await client.fly()
+            bridge = state.get("bridge")
             if bridge is not None:
                 overall = flight_log.statistics()["overall"]
                 bridge.event("done", rmse=overall["position_rmse"], max_error=overall["position_max_error"])
             return result
         except FlightAborted as error:
+            bridge = state.get("bridge")
             if bridge is not None:
                 bridge.event("abort", reason=str(error), action=client.result.abort_action)
             raise
         finally:
             watcher.cancel()
+            bridge = state.get("bridge")
             if bridge is not None:
                 await bridge.close()  # bounded; publishes what is queued and the retained "offline"
     finally:
@@ -276,7 +295,8 @@ def handler(args) -> int:
     state: dict = {}
     outcome, reason = "aborted", ""
     try:
-        asyncio.run(_fly(mission, controller, address, mqtt, log_dir, args.speed, flight_log, tlog, state))
+        asyncio.run(_fly(mission, controller, address, mqtt, log_dir, args.speed, flight_log, tlog, state,
+                         args.sysid))
         outcome = "done"
         return 0
     except FlightAborted as error:
@@ -299,6 +319,10 @@ def handler(args) -> int:
                 "latency_p50_ms": None if not r.latencies else 1e3 * _percentile(r.latencies, 0.5),
                 "latency_p99_ms": None if not r.latencies else 1e3 * _percentile(r.latencies, 0.99),
                 "link": r.link_stats, "mode_history": client.status.mode_history[-20:],
+                "system_id": r.system_id, "telemetry_asked_hz": r.telemetry_asked_hz,
+                "telemetry_hz": r.telemetry_hz, "late_answers": r.late_answers,
+                "overtaken_samples": r.overtaken_samples, "forged_timestamps": r.forged_timestamps,
+                "vehicle_parameters": r.parameters, "notices": r.notices,
             })
         summary = flight_log.close(**extra)
         tlog.close()
@@ -316,7 +340,9 @@ def _report(summary, extra, log_dir: Path) -> None:
     if rmse is not None:
         line += f"; position RMSE {rmse * 100:.1f} cm, max {overall.get('position_max_error', 0) * 100:.1f} cm"
     if "ticks" in extra:
-        line += f"; {extra['ticks']} ticks, {extra['missed_deadlines']} missed"
+        line += f"; {extra['ticks']} steps, {extra['missed_deadlines']} missed"
+        if extra.get("telemetry_hz"):
+            line += f" (telemetry {extra['telemetry_hz']:.0f} Hz of {extra['telemetry_asked_hz']:.0f} asked)"
         if extra.get("latency_p99_ms") is not None:
             line += f", latency p99 {extra['latency_p99_ms']:.2f} ms"
     print(line, file=sys.stderr)

@@ -1,11 +1,11 @@
 """The offboard client: connect, preflight, stream, OFFBOARD, arm, fly the timeline, land, disarm.
 
-The asyncio shell around the pure parts (``status``, ``safety``, the controller, the link's
-converters). The control step runs synchronously inside the datagram callback: a fresh
-telemetry sample at or past the next control tick (vehicle time) is answered with a setpoint
-before the callback returns, so the loop never waits on I/O and runs at the mission's rate in
-the vehicle's clock whatever the vehicle's speed. The coroutine ``fly`` only sequences the
-phases, sends commands and watches the monitors.
+The asyncio shell around the pure parts (``status``, ``safety``, ``scheduling``, the
+controller, the link's converters). The control step runs synchronously inside the datagram
+callback: each new estimator sample at least one control period (vehicle time) after the last
+one answered is answered with a setpoint before the callback returns, so the loop never waits on
+I/O and follows the vehicle's telemetry, at most at the mission's rate, whatever the vehicle's
+speed. The coroutine ``fly`` only sequences the phases, sends commands and watches the monitors.
 """
 
 from __future__ import annotations
@@ -17,15 +17,19 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from offboard.client.safety import SafetyLimits, SafetyMonitor, TickScheduler, position_error
+from offboard.client.landing import TouchdownDetector
+from offboard.client.safety import SafetyLimits, SafetyMonitor, position_error
+from offboard.client.scheduling import SampleScheduler
 from offboard.client.status import (
     ARMED_PHASES, STREAMING_PHASES, EstimateSettled, Phase, VehicleStatus, check_transition,
 )
 from offboard.control.base import Command
 from offboard.errors import FlightAborted, InputError
 from offboard.link import px4
-from offboard.link.setpoints import NonFiniteCommand, SetpointEncoder
+from offboard.link.parameters import ParameterCache
+from offboard.link.setpoints import AttitudeLoop, NonFiniteCommand, SetpointEncoder
 from offboard.link.telemetry import TelemetryAssembler
+from offboard.model import px4_sih
 
 MSG_ID_ODOMETRY = mavlink.MAVLINK_MSG_ID_ODOMETRY
 MSG_ID_LOCAL_POSITION_NED = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
@@ -33,6 +37,9 @@ MSG_ID_ATTITUDE_QUATERNION = mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION
 MSG_ID_EXTENDED_SYS_STATE = mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE
 MSG_ID_AUTOPILOT_VERSION = mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
 
+# Read from the vehicle before flying: the attitude loop an attitude setpoint goes through, and
+# SIH's model parameters when the vehicle is PX4's simulator (compared with the mission's model).
+ATTITUDE_LOOP_PARAMETERS = ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P")
 
 
 @dataclass
@@ -48,8 +55,9 @@ class ClientOptions:
     abort_action_timeout: float = 3.0  # wall seconds to get hold/land acknowledged
     monitor_period: float = 0.01  # wall seconds between monitor checks
     extended_state_rate_hz: float = 10.0
-    target_system: int = 1
-    target_component: int = 1
+    parameter_timeout: float = 0.6  # wall seconds to wait for the parameters the client reads
+    target_system: int | None = None  # None: the first autopilot heard
+    target_component: int | None = None  # None: the component of that autopilot's heartbeat
 
 
 @dataclass
@@ -66,6 +74,14 @@ class FlightResult:
     max_tilt: float = 0.0
     link_stats: dict = field(default_factory=dict)
     capabilities: int | None = None
+    system_id: int | None = None
+    telemetry_asked_hz: float = 0.0
+    telemetry_hz: float | None = None  # estimator samples per vehicle second over the flight
+    late_answers: int = 0
+    overtaken_samples: int = 0
+    forged_timestamps: int = 0
+    parameters: dict = field(default_factory=dict)
+    notices: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -79,21 +95,25 @@ class OffboardClient:
     """Flies one mission over an open ``MavlinkLink``; ``await fly()`` returns or raises FlightAborted."""
 
     def __init__(self, link, mission, controller, setpoint_mode: str | None = None,
-                 options: ClientOptions | None = None, flight_log=None):
+                 options: ClientOptions | None = None, flight_log=None,
+                 on_notice: Callable[[str], None] | None = None):
         self.link = link
         self.mission = mission
         self.controller = controller
         self.options = options or ClientOptions()
         self.setpoint_mode = setpoint_mode or mission.setpoint
         self.params = mission.vehicle
-        self.encoder = SetpointEncoder(self.setpoint_mode, self.params,
-                                       self.options.target_system, self.options.target_component)
+        self.encoder = SetpointEncoder(self.setpoint_mode, self.params)
         self.rate_hz = float(mission.control_rate_hz)
-        self.scheduler = TickScheduler(self.rate_hz)
+        self.scheduler = SampleScheduler(self.rate_hz)
         self.limits = SafetyLimits.from_mission(mission.limits)
         self.safety = SafetyMonitor(self.limits)
         self.telemetry = TelemetryAssembler()
+        self.telemetry.on_superseded = self.scheduler.superseded
         self.status = VehicleStatus(self.options.target_system, self.options.target_component)
+        self.parameters = ParameterCache()
+        self.touchdown = TouchdownDetector(self.params.hover_thrust)
+        self.on_notice = on_notice
         self.settled = EstimateSettled()
         self.flight_log = flight_log  # offboard.log.FlightLogWriter (record per control step) or None
         self.phase = Phase.CONNECTING
@@ -117,6 +137,8 @@ class OffboardClient:
         self._last_state_wall: float | None = None
         self._heartbeat_task: asyncio.Task | None = None
         self._fresh = None  # (State, wall time) of the newest sample not yet answered
+        self._first_sample_t: float | None = None  # vehicle time of the first sample while streaming
+        self._sample_count = 0
         link.on_message = self._on_message
         link.on_burst_end = self._on_burst_end
         link.priority_ids = frozenset({MSG_ID_ODOMETRY})
@@ -141,6 +163,7 @@ class OffboardClient:
             "armed": self.status.armed,
             "link_age": age,
             "missed": self.scheduler.missed,
+            "telemetry_hz": self.scheduler.telemetry.hz,
             "malformed": self.link.stats.malformed,
             "position": None if state is None else (state.x, state.y, state.z),
         }
@@ -174,14 +197,15 @@ class OffboardClient:
         next_heartbeat = 0.0
         while self.status.heartbeats == 0:
             if time.monotonic() > deadline:
-                raise _Abort(f"no heartbeat from system {self.status.system_id} component "
-                             f"{self.status.component_id} on {self.link.address} within "
-                             f"{self.options.connect_timeout:g} s")
+                raise _Abort(f"no heartbeat from {self._wanted_autopilot()} on {self.link.address} within "
+                             f"{self.options.connect_timeout:g} s{self._heard_autopilots()}")
             self._check_stop()
             if time.monotonic() >= next_heartbeat:
                 self._send_heartbeat()
                 next_heartbeat = time.monotonic() + 1.0
             await asyncio.sleep(0.02)
+        self.encoder.target_system = self.status.system_id
+        self.encoder.target_component = self.status.component_id
         self._set_phase(Phase.CONFIGURING)
         self._heartbeat_task = asyncio.get_running_loop().create_task(self._heartbeats())
         # AUTOPILOT_VERSION (capabilities) by REQUEST_MESSAGE
@@ -198,6 +222,7 @@ class OffboardClient:
                 f"(current PX4 does), so the flight is refused before arming. Use attitude or rates."
             )
         interval_us = 1e6 / self.rate_hz
+        self.result.telemetry_asked_hz = self.rate_hz
         odometry = await self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, MSG_ID_ODOMETRY, interval_us,
                                        required=False)
         if odometry != mavlink.MAV_RESULT_ACCEPTED:
@@ -206,6 +231,51 @@ class OffboardClient:
                 await self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us, required=False)
         await self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, MSG_ID_EXTENDED_SYS_STATE,
                             1e6 / self.options.extended_state_rate_hz, required=False)
+        await self._read_vehicle_parameters()
+
+    async def _read_vehicle_parameters(self) -> None:
+        """The attitude loop's gains (attitude mode leads its setpoints through them) and, on
+        PX4's SIH, the simulator's model, compared with the mission's vehicle."""
+        names = (*ATTITUDE_LOOP_PARAMETERS, *px4_sih.SIH_PARAMETERS)
+        values = await self._read_parameters(names, self.options.parameter_timeout)
+        self.result.parameters = values
+        if self.setpoint_mode == "attitude":
+            loop = AttitudeLoop.from_parameters(values)
+            self.encoder.attitude_loop = loop
+            if loop is None:
+                self._notice("attitude setpoints: the vehicle did not report MC_ROLL_P, MC_PITCH_P, MC_YAW_P; "
+                             "sending the law's attitude without lead compensation")
+        sih = {name: values[name] for name in px4_sih.SIH_PARAMETERS if name in values}
+        if sih:
+            for line in px4_sih.differences(self.params, sih):
+                self._notice(f"warning: the vehicle is PX4 SIH and its model differs from --vehicle "
+                             f"{self.params.name}: {line}")
+
+    async def _read_parameters(self, names, timeout: float) -> dict[str, float]:
+        """PARAM_REQUEST_READ for each name, repeated for the missing ones, until all are known
+        or ``timeout`` wall seconds passed; the ones the vehicle answered."""
+        deadline = time.monotonic() + timeout
+        cache = self.parameters
+        while True:
+            missing = [name for name in names if name not in cache]
+            if not missing or time.monotonic() > deadline:
+                return {name: cache.get(name) for name in names if name in cache}
+            for name in missing:
+                self.link.send(self.link.mav.param_request_read_encode(
+                    self.status.system_id, self.status.component_id, name.encode(), -1))
+            await self._wait_for(lambda: all(name in cache for name in missing), min(0.2, timeout))
+
+    def _wanted_autopilot(self) -> str:
+        if self.options.target_system is None:
+            return "any autopilot"
+        component = "" if self.options.target_component is None else f" component {self.options.target_component}"
+        return f"system {self.options.target_system}{component}"
+
+    def _heard_autopilots(self) -> str:
+        heard = sorted(self.status.heard)
+        if not heard:
+            return ""
+        return " (heard " + ", ".join(f"system {s} component {c}" for s, c in heard) + ": use --sysid)"
 
     async def _preflight(self) -> None:
         self._set_phase(Phase.PREFLIGHT)
@@ -243,6 +313,7 @@ class OffboardClient:
             self.options.connect_timeout, vehicle_checks=True)
         if not ok:
             raise _Abort("setpoint stream: no telemetry while streaming")
+        self._report_telemetry_rate()
         self._set_phase(Phase.SWITCHING)
         result = await self._command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
                                      px4.MAIN_OFFBOARD, 0, retry_temporarily_rejected=True)
@@ -262,23 +333,32 @@ class OffboardClient:
         self._timeline = self.mission.timeline((state.x, state.y, state.z), state.yaw)
         self.controller.reset()
         self.safety.reset()
-        self._set_phase(Phase.FLYING)  # the next control tick starts the timeline
+        self.touchdown.reset()
+        self._set_phase(Phase.FLYING)  # the next control step starts the timeline
 
     async def _fly_timeline(self) -> None:
         duration = self._timeline.duration
-        await self._watch(lambda: self._t0 is not None and self.telemetry.latest.t - self._t0 >= duration)
+        await self._watch(lambda: bool(self.touchdown.touched)
+                          or self._t0 is not None and self.telemetry.latest.t - self._t0 >= duration)
 
     async def _finish(self) -> None:
-        # On the ground at the end of the land segment: ramp thrust to zero, wait for the land
-        # detector, disarm (PX4 may disarm by itself on landing).
-        self._spool_thrust = self._last_command.thrust if self._last_command else 0.0
-        self._spool_start = self.telemetry.latest.t
-        self._set_phase(Phase.SPOOL_DOWN)
-        t_end = self.telemetry.latest.t + self.options.spool_down_time + self.options.landed_timeout
-        await self._watch(
-            lambda: self.status.on_ground is True or not self.status.armed
-            or self.telemetry.latest.t > t_end, allow_mode_change=True)
-        self._set_phase(Phase.DISARMING)
+        if self.touchdown.touched:
+            # On the ground: ramp thrust to zero, wait for the land detector, disarm (PX4 may
+            # disarm by itself on landing).
+            self._notice(f"touchdown: {self.touchdown.touched}")
+            self._spool_thrust = self._last_command.thrust if self._last_command else 0.0
+            self._spool_start = self.telemetry.latest.t
+            self._set_phase(Phase.SPOOL_DOWN)
+            t_end = self.telemetry.latest.t + self.options.spool_down_time + self.options.landed_timeout
+            await self._watch(
+                lambda: self.status.on_ground is True or not self.status.armed
+                or self.telemetry.latest.t > t_end, allow_mode_change=True)
+            self._set_phase(Phase.DISARMING)
+        else:
+            # The descent reached its bottom without meeting the ground (the height estimate is
+            # off by more than land.ground_search): spooling down here would drop the vehicle.
+            self._notice("no touchdown by the end of the descent: AUTO.LAND finds the ground")
+            self._set_phase(Phase.DISARMING)
         disarmed = None
         if self.status.armed and self.status.on_ground is True:
             disarmed = await self._command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, required=False)
@@ -292,9 +372,24 @@ class OffboardClient:
         if self.status.armed:
             raise _Abort("vehicle still armed after the mission (land detector did not trigger)")
 
+    def _report_telemetry_rate(self) -> None:
+        hz = self.scheduler.telemetry.hz
+        if hz is None:
+            return
+        source = "ODOMETRY" if self.telemetry.using_odometry else "LOCAL_POSITION_NED + ATTITUDE_QUATERNION"
+        line = f"telemetry: {source} {hz:.0f} Hz of {self.rate_hz:.0f} asked"
+        if hz < 0.95 * self.rate_hz:
+            line += f"; the control law follows it at {hz:.0f} Hz"
+        self._notice(line)
+
     # ------------------------------------------------------------------ the control step (sync)
     def _on_message(self, msg, wall: float) -> None:
-        if msg.get_srcSystem() != self.status.system_id:
+        status = self.status
+        if status.system_id is None:
+            status.update(msg)  # discovers the autopilot on its first heartbeat
+            if status.system_id is None:
+                return
+        if msg.get_srcSystem() != status.system_id:
             return
         kind = msg.get_type()
         if kind == "COMMAND_ACK":
@@ -302,15 +397,18 @@ class OffboardClient:
             if future is not None and not future.done() and msg.result != mavlink.MAV_RESULT_IN_PROGRESS:
                 future.set_result(msg.result)
             return
-        if self.status.update(msg):
+        if self.status.update(msg) or self.parameters.update(msg):
             return
-        state = self.telemetry.update(msg)
+        state = self.telemetry.update(msg, wall)
         if state is None:
             return
         self._last_state_wall = wall
         if self.phase is Phase.PREFLIGHT or self.phase is Phase.CONFIGURING:
             self._settled_ok = self.settled.update(state)
             return
+        if self._first_sample_t is None:
+            self._first_sample_t = state.t
+        self._sample_count += 1
         self._fresh = (state, wall)
 
     def _on_burst_end(self) -> None:
@@ -340,11 +438,14 @@ class OffboardClient:
                 if reason:
                     self._trip = reason
                     return
-                message = self.encoder.encode(mav, command, stamp_ms)
+                if segment == "land":
+                    self.touchdown.update(state.t, state, reference, command.thrust, self.status.on_ground)
+                message = self.encoder.encode(mav, command, stamp_ms, state)
                 self._last_command = command
                 self.link.send(message)
                 latency = time.perf_counter() - wall
                 self.latencies.append(latency)
+                self.scheduler.answered(latency, self._sample_wall_period())
                 if self.flight_log is not None:
                     motors = self.encoder.last_motor_commands if self.setpoint_mode == "actuators" else None
                     self.flight_log.record(t, segment, state, reference, command, motors,
@@ -363,6 +464,14 @@ class OffboardClient:
             self._trip = str(error)
         except Exception as error:  # a bug in a law must not leave the vehicle without a pilot
             self._trip = f"control step failed: {type(error).__name__}: {error}"
+
+    def _sample_wall_period(self) -> float | None:
+        """The telemetry's sample period in wall seconds (vehicle period over vehicle speed)."""
+        period = self.scheduler.telemetry.period
+        speed = self.telemetry.clock.rate
+        if period is None or not speed:
+            return None
+        return period / speed
 
     # ------------------------------------------------------------------ monitors and waiting
     def _check_stop(self) -> None:
@@ -430,7 +539,7 @@ class OffboardClient:
             future = loop.create_future()
             self._acks[command] = future
             self.link.send(self.link.mav.command_long_encode(
-                self.options.target_system, self.options.target_component, command,
+                self.status.system_id, self.status.component_id, command,
                 min(confirmation, 255), *values))
             try:
                 result = await asyncio.wait_for(asyncio.shield(future), self.options.command_timeout)
@@ -486,6 +595,19 @@ class OffboardClient:
             await asyncio.sleep(0.01)
 
     # ------------------------------------------------------------------ helpers
+    @property
+    def telemetry_span(self) -> tuple[int, float]:
+        """(estimator samples, vehicle seconds they span) since the setpoint stream started."""
+        latest = self.telemetry.latest
+        if self._first_sample_t is None or latest is None:
+            return 0, 0.0
+        return self._sample_count, latest.t - self._first_sample_t
+
+    def _notice(self, line: str) -> None:
+        self.result.notices.append(line)
+        if self.on_notice is not None:
+            self.on_notice(line)
+
     def _set_phase(self, phase: Phase) -> None:
         self.phase = check_transition(self.phase, phase)
 
@@ -495,8 +617,14 @@ class OffboardClient:
             task.cancel()
         r = self.result
         r.phase = self.phase
-        r.ticks = self.scheduler.ticks
+        r.ticks = self.scheduler.steps
         r.missed_deadlines = self.scheduler.missed
+        r.late_answers = self.scheduler.late
+        r.overtaken_samples = self.scheduler.overtaken
+        r.forged_timestamps = self.telemetry.forged
+        r.system_id = self.status.system_id
+        count, span = self.telemetry_span
+        r.telemetry_hz = None if span <= 0 else (count - 1) / span
         state = self.telemetry.latest
         r.flight_time = 0.0 if (self._t0 is None or state is None) else state.t - self._t0
         r.final_mode = self.status.mode
