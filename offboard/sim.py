@@ -36,6 +36,7 @@ import numpy as np
 
 from offboard.client.landing import TouchdownDetector
 from offboard.errors import InputError
+from offboard.estimate import ConsistentVelocity
 from offboard.log import FlightLog
 from offboard.model.state import State
 
@@ -180,6 +181,7 @@ def simulate(
     zero_force = (0.0, 0.0, 0.0)
     linear_drag = plant.linear_drag
     touchdown = TouchdownDetector(nominal.hover_thrust)
+    velocity_filter = ConsistentVelocity()  # what the offboard client feeds its law, too
 
     log: FlightLog | None = None
     diverged = ""
@@ -198,6 +200,7 @@ def simulate(
             seen = State(t, state.x + n[0], state.y + n[1], state.z + n[2], state.vx + n[3], state.vy + n[4],
                          state.vz + n[5], state.roll + n[6], state.pitch + n[7], state.yaw + n[8],
                          state.p + n[9], state.q + n[10], state.r + n[11])
+        seen = velocity_filter.update(seen)
         segment, reference = timeline.at(t)
         command = law.update(t, seen, reference)
         if log is None:
