@@ -35,11 +35,12 @@ def test_a_vehicle_that_still_holds_its_weight_is_not_on_the_ground():
     assert _descend(detector, ground=0.3, thrust_on_ground=HOVER) is None
 
 
-def test_a_sinking_vehicle_is_not_on_the_ground():
+def test_a_vehicle_falling_on_little_thrust_is_not_on_the_ground():
     detector = TouchdownDetector(HOVER)
-    for k in range(200):
+    sink = 0.7 * HOVER  # 30 % of hover thrust in the air: 0.7 g downwards
+    for k in range(60):
         t = k * 0.008
-        state = State(t=t, z=1.0 - 0.5 * t, vz=-0.5)
+        state = State(t=t, z=1.0 - 0.5 * sink * t * t, vz=-sink * t)
         assert not detector.update(t, state, ReferencePoint(position=(0.0, 0.0, state.z - 0.2)), 0.3 * HOVER, None)
 
 
@@ -49,3 +50,18 @@ def test_the_autopilots_land_detector_is_believed_at_once():
     assert "land detector" in detector.touched
     detector.reset()
     assert not detector.touched
+
+
+def test_a_vehicle_on_the_ground_whose_estimate_drifts_down_is_on_the_ground():
+    """PX4's EKF2 was seen reporting a steady 0.3 m/s descent while the vehicle lay on the ground
+    at 35 % of hover thrust: a steady speed at that thrust is no flight."""
+    detector = TouchdownDetector(HOVER)
+    touched = None
+    for k in range(100):
+        t = k * 0.008
+        z = 0.4 - 0.33 * t
+        state = State(t=t, z=z, vz=-0.33)
+        if detector.update(t, state, ReferencePoint(position=(0.0, 0.0, z - 0.06)), 0.35 * HOVER, False):
+            touched = t
+            break
+    assert touched is not None and touched < 0.4

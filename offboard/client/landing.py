@@ -8,16 +8,19 @@ vehicle descends until contact is detected, and only then do the motors spool do
 
 Contact is either the autopilot's own land detector (EXTENDED_SYS_STATE on ground), or the
 vehicle being held up: for ``hold_time`` the reference is at least ``gap`` below the estimate,
-the vehicle is not descending (vertical speed above ``-max_sink``) and the law asks for less
-than ``thrust_ratio`` of the hover thrust. A vehicle in the air with that little thrust sinks at
-several m/s within the hold time, so only the ground (or a landing pad) holds it.
+the law asks for less than ``thrust_ratio`` of the hover thrust, and yet the vertical speed does
+not fall by more than ``max_sink``. In the air that little thrust would speed the descent up by
+``(1 - thrust_ratio) g hold_time`` (0.37 m/s); only the ground (or a landing pad) holds it. The
+speed itself is not asked to be zero: near the ground PX4's EKF2 was seen to report a steady
+descent of 0.3 m/s while the vehicle lay on it.
 """
 
 from __future__ import annotations
 
 
 class TouchdownDetector:
-    __slots__ = ("hover_thrust", "hold_time", "gap", "max_sink", "thrust_ratio", "_since", "touched")
+    __slots__ = ("hover_thrust", "hold_time", "gap", "max_sink", "thrust_ratio", "_since", "_speed_then",
+                 "touched")
 
     def __init__(self, hover_thrust: float, hold_time: float = 0.25, gap: float = 0.05, max_sink: float = 0.1,
                  thrust_ratio: float = 0.85):
@@ -27,26 +30,29 @@ class TouchdownDetector:
         self.max_sink = max_sink
         self.thrust_ratio = thrust_ratio
         self._since: float | None = None
+        self._speed_then = 0.0  # vertical speed when the hold began
         self.touched: str = ""  # why touchdown was declared, "" before
 
     def reset(self) -> None:
         self._since = None
         self.touched = ""
 
-    def update(self, t: float, state, reference, thrust: float, on_ground: bool | None) -> bool:
-        """One step of the land segment at vehicle time ``t``; True from touchdown on."""
+    def update(self, t: float, state, reference, thrust: float | None, on_ground: bool | None) -> bool:
+        """One step of the land segment at vehicle time ``t``; True from touchdown on. ``thrust``
+        None (the vehicle's own controller flies) leaves it to the land detector."""
         if self.touched:
             return True
         if on_ground:
             self.touched = "the vehicle's land detector reports on ground"
             return True
-        held = (reference.position[2] < state.z - self.gap and state.vz > -self.max_sink
-                and thrust < self.thrust_ratio * self.hover_thrust)
-        if not held:
+        pushing_down = (thrust is not None and reference.position[2] < state.z - self.gap
+                        and thrust < self.thrust_ratio * self.hover_thrust)
+        if not pushing_down or (self._since is not None and state.vz < self._speed_then - self.max_sink):
             self._since = None
             return False
         if self._since is None:
             self._since = t
+            self._speed_then = state.vz
         if t - self._since >= self.hold_time:
             self.touched = (f"ground contact: held {state.z - reference.position[2]:.2f} m above the descending "
                             f"reference at {thrust / self.hover_thrust:.0%} of hover thrust")
