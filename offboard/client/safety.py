@@ -109,12 +109,16 @@ class SafetyMonitor:
         self.lyapunov.reset()
         self._tilt_since = None
 
-    def check(self, t: float, state, reference, command) -> str | None:
-        if not command_is_finite(command):
+    def check(self, t: float, state, reference, command, tracking: bool = True) -> str | None:
+        """The reason to stop, or None. ``command`` None: the vehicle's own controller flies
+        the reference (``position`` setpoints), so only the tracking and the tilt are watched;
+        ``tracking`` False: the tracking error is not a reason (PX4's own take-off ramp lags
+        any reference by design)."""
+        if command is not None and not command_is_finite(command):
             return f"non-finite command from the control law at t = {t:.2f} s"
         error = position_error(state, reference)
         self.max_error_seen = max(self.max_error_seen, error)
-        if error > self.limits.max_position_error:
+        if tracking and error > self.limits.max_position_error:
             return (f"tracking error {error:.2f} m exceeds the mission's limit "
                     f"{self.limits.max_position_error:.2f} m at t = {t:.2f} s")
         tilt = tilt_angle(state.roll, state.pitch)
@@ -127,4 +131,4 @@ class SafetyMonitor:
                         f"{math.degrees(self.limits.max_tilt):.1f} deg at t = {t:.2f} s")
         else:
             self._tilt_since = None
-        return self.lyapunov.update(t, command.lyapunov)
+        return None if command is None else self.lyapunov.update(t, command.lyapunov)

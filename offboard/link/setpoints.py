@@ -8,6 +8,9 @@
   rates (:func:`led_attitude`).
 - ``rates``: SET_ATTITUDE_TARGET, type_mask 128 (ignore attitude): body rates FRD from the
   Command's body-rate target, plus normalised thrust.
+- ``position``: SET_POSITION_TARGET_LOCAL_NED with the reference's position, velocity,
+  acceleration, yaw and yaw rate (NED): PX4's own position controller flies the mission, the
+  baseline the paper's laws are measured against. No law's Command leaves.
 - ``actuators``: the Command's thrust and torques through ``mixers.mixer_for(params)`` to
   normalised motor commands u in [0, 1] in params.rotors order, sent as
   SET_ACTUATOR_CONTROL_TARGET group 0, controls[i] = u_i (unused entries 0); the semantics the
@@ -27,11 +30,13 @@ from offboard.model import frames
 from offboard.model.params import VehicleParams
 from offboard.model.thrust import normalized_from_collective
 
-SETPOINT_MODES = ("attitude", "rates", "actuators")
+SETPOINT_MODES = ("attitude", "rates", "actuators", "position")
 
 TYPE_MASK_ATTITUDE = 3  # ignore body roll and pitch rates; body_yaw_rate is the heading-rate feed-forward
 TYPE_MASK_RATES = 128  # ignore the attitude quaternion
+TYPE_MASK_POSITION = 0  # position, velocity, acceleration, yaw and yaw rate all used
 ACTUATOR_GROUP = 0
+FRAME_LOCAL_NED = 1
 
 
 class NonFiniteCommand(ValueError):
@@ -149,6 +154,18 @@ class SetpointEncoder:
             self.actuator_controls(command),
         )
 
+    def encode_reference(self, mav, reference, time_boot_ms: int):
+        """The reference itself as SET_POSITION_TARGET_LOCAL_NED (``position`` mode)."""
+        position = frames.enu_to_ned(reference.position)
+        velocity = frames.enu_to_ned(reference.velocity)
+        acceleration = frames.enu_to_ned(reference.acceleration)
+        _check_finite("reference", (*position, *velocity, *acceleration, reference.yaw, reference.yaw_rate))
+        return mav.set_position_target_local_ned_encode(
+            time_boot_ms, self.target_system, self.target_component, FRAME_LOCAL_NED, TYPE_MASK_POSITION,
+            *(float(v) for v in position), *(float(v) for v in velocity), *(float(v) for v in acceleration),
+            float(frames.yaw_enu_to_ned(reference.yaw)), float(frames.yaw_rate_enu_to_ned(reference.yaw_rate)),
+        )
+
     def actuator_controls(self, command) -> list[float]:
         _check_finite("thrust", (command.thrust,))
         _check_finite("torque", command.torque)
@@ -157,8 +174,14 @@ class SetpointEncoder:
         self.last_motor_commands = tuple(motors)
         return (motors + [0.0] * 8)[:8]
 
-    def idle(self, mav, time_boot_ms: int, yaw: float = 0.0):
-        """A harmless setpoint for the stream before arming: level, the given yaw, zero thrust."""
+    def idle(self, mav, time_boot_ms: int, yaw: float = 0.0, state=None):
+        """A harmless setpoint for the stream before arming: level, the given yaw, zero thrust
+        (``position`` mode: stay where ``state`` is)."""
+        if self.mode == "position":
+            from offboard.trajectory.base import ReferencePoint
+
+            here = (0.0, 0.0, 0.0) if state is None else (state.x, state.y, state.z)
+            return self.encode_reference(mav, ReferencePoint(position=here, yaw=yaw), time_boot_ms)
         from offboard.control.base import Command
 
         return self.encode(mav, Command(thrust=0.0, attitude=(0.0, 0.0, yaw)), time_boot_ms)
