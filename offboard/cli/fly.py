@@ -23,7 +23,7 @@ from pathlib import Path
 
 from offboard.errors import FlightAborted, InputError
 
-SETPOINT_CHOICES = ("attitude", "rates", "actuators")
+SETPOINT_CHOICES = ("attitude", "rates", "actuators", "position")
 
 
 def register(subparsers) -> None:
@@ -36,6 +36,8 @@ def register(subparsers) -> None:
                         help="udpin://HOST:PORT or udpout://HOST:PORT of a PX4 vehicle; default: start the mock")
     parser.add_argument("--sysid", type=int, metavar="N",
                         help="MAVLink system id of the autopilot to fly (default: the first autopilot heard)")
+    parser.add_argument("--connect-timeout", type=float, metavar="SECONDS",
+                        help="how long to wait for the autopilot's heartbeat (default 30 s, 60 s for the mock)")
     parser.add_argument("--controller", help="override the mission's control law")
     parser.add_argument("--setpoint", choices=SETPOINT_CHOICES, help="override the mission's setpoint mode")
     parser.add_argument("--vehicle", metavar="PRESET|FILE", help="override the mission's vehicle parameters")
@@ -70,6 +72,9 @@ def prepare(args):
         raise InputError(f"--speed {args.speed:g}: expected a factor in (0, 1000]")
     if args.sysid is not None and not 1 <= args.sysid <= 255:
         raise InputError(f"--sysid {args.sysid}: expected a MAVLink system id in 1..255")
+    timeout = args.connect_timeout
+    if timeout is not None and not (math.isfinite(timeout) and 0.0 < timeout <= 3600.0):
+        raise InputError(f"--connect-timeout {timeout:g}: expected seconds in (0, 3600]")
     address = parse_url(args.connect) if args.connect else None
     if address is not None and args.speed != 1.0:
         raise InputError("--speed applies to the embedded mock vehicle only; not with --connect")
@@ -183,7 +188,7 @@ def _print_notice(line: str) -> None:
 
 
 async def _fly(mission, controller, address, mqtt, log_dir: Path, speed: float, flight_log, tlog, state: dict,
-               sysid: int | None = None):
+               sysid: int | None = None, connect_timeout: float | None = None):
     from offboard.client import ClientOptions, OffboardClient
     from offboard.link.transport import MavlinkLink
     from offboard.link.url import LinkAddress
@@ -200,6 +205,8 @@ async def _fly(mission, controller, address, mqtt, log_dir: Path, speed: float, 
             params_file = log_dir / "vehicle.yaml"
             vehicle = EmbeddedVehicle(params_file, link.local_port, speed, log_dir / "vehicle.log")
             options.connect_timeout = 60.0  # the mock's first heartbeat waits for its imports and JIT
+        if connect_timeout is not None:
+            options.connect_timeout = connect_timeout
         client = OffboardClient(link, mission, controller, options=options, flight_log=flight_log,
                                 on_notice=_print_notice)
         state["client"] = client
@@ -296,7 +303,7 @@ def handler(args) -> int:
     outcome, reason = "aborted", ""
     try:
         asyncio.run(_fly(mission, controller, address, mqtt, log_dir, args.speed, flight_log, tlog, state,
-                         args.sysid))
+                         args.sysid, args.connect_timeout))
         outcome = "done"
         return 0
     except FlightAborted as error:

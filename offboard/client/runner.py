@@ -11,6 +11,7 @@ speed. The coroutine ``fly`` only sequences the phases, sends commands and watch
 from __future__ import annotations
 
 import asyncio
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -25,6 +26,7 @@ from offboard.client.status import (
 )
 from offboard.control.base import Command
 from offboard.errors import FlightAborted, InputError
+from offboard.estimate import ConsistentVelocity
 from offboard.link import px4
 from offboard.link.parameters import ParameterCache
 from offboard.link.setpoints import AttitudeLoop, NonFiniteCommand, SetpointEncoder
@@ -56,6 +58,8 @@ class ClientOptions:
     monitor_period: float = 0.01  # wall seconds between monitor checks
     extended_state_rate_hz: float = 10.0
     parameter_timeout: float = 0.6  # wall seconds to wait for the parameters the client reads
+    # below this [s] the law's velocity follows the position estimate (offboard.estimate); None: off
+    velocity_time_constant: float | None = 0.5
     target_system: int | None = None  # None: the first autopilot heard
     target_component: int | None = None  # None: the component of that autopilot's heartbeat
 
@@ -89,6 +93,8 @@ class FlightResult:
 
 
 LOG_EXTRA_COLUMNS = ("vehicle_time", "latency_ms")
+# The Command logged in ``position`` mode, where the vehicle's own controller flies the reference.
+PX4_FLIES = Command(thrust=math.nan, torque=(math.nan,) * 3, attitude=(math.nan,) * 3, body_rates=(math.nan,) * 3)
 
 
 class OffboardClient:
@@ -113,6 +119,9 @@ class OffboardClient:
         self.status = VehicleStatus(self.options.target_system, self.options.target_component)
         self.parameters = ParameterCache()
         self.touchdown = TouchdownDetector(self.params.hover_thrust)
+        tau = self.options.velocity_time_constant
+        self.velocity_filter = ConsistentVelocity(tau) if tau else None
+        self.flies_reference = self.setpoint_mode == "position"  # PX4's position controller flies
         self.on_notice = on_notice
         self.settled = EstimateSettled()
         self.flight_log = flight_log  # offboard.log.FlightLogWriter (record per control step) or None
@@ -334,6 +343,8 @@ class OffboardClient:
         self.controller.reset()
         self.safety.reset()
         self.touchdown.reset()
+        if self.velocity_filter is not None:
+            self.velocity_filter.reset()
         self._set_phase(Phase.FLYING)  # the next control step starts the timeline
 
     async def _fly_timeline(self) -> None:
@@ -385,13 +396,11 @@ class OffboardClient:
     # ------------------------------------------------------------------ the control step (sync)
     def _on_message(self, msg, wall: float) -> None:
         status = self.status
-        if status.system_id is None:
-            status.update(msg)  # discovers the autopilot on its first heartbeat
-            if status.system_id is None:
-                return
-        if msg.get_srcSystem() != status.system_id:
-            return
         kind = msg.get_type()
+        if msg.get_srcSystem() != status.system_id:
+            if kind == "HEARTBEAT":
+                status.update(msg)  # notes every autopilot heard; adopts the first if none was asked for
+            return
         if kind == "COMMAND_ACK":
             future = self._acks.get(msg.command)
             if future is not None and not future.done() and msg.result != mavlink.MAV_RESULT_IN_PROGRESS:
@@ -429,18 +438,27 @@ class OffboardClient:
                 if self._t0 is None:
                     self._t0 = state.t
                 t = state.t - self._t0
+                if self.velocity_filter is not None:
+                    state = self.velocity_filter.update(state)
                 segment, reference = self._timeline.at(t)
-                command = self.controller.update(t, state, reference)
+                command = PX4_FLIES if self.flies_reference else self.controller.update(t, state, reference)
                 self.segment = segment
                 self.reference = reference
                 self.error = position_error(state, reference)
-                reason = self.safety.check(t, state, reference, command)
+                if self.flies_reference:
+                    reason = self.safety.check(t, state, reference, None, tracking=segment != "takeoff")
+                else:
+                    reason = self.safety.check(t, state, reference, command)
                 if reason:
                     self._trip = reason
                     return
                 if segment == "land":
-                    self.touchdown.update(state.t, state, reference, command.thrust, self.status.on_ground)
-                message = self.encoder.encode(mav, command, stamp_ms, state)
+                    thrust = None if self.flies_reference else command.thrust
+                    self.touchdown.update(state.t, state, reference, thrust, self.status.on_ground)
+                if self.flies_reference:
+                    message = self.encoder.encode_reference(mav, reference, stamp_ms)
+                else:
+                    message = self.encoder.encode(mav, command, stamp_ms, state)
                 self._last_command = command
                 self.link.send(message)
                 latency = time.perf_counter() - wall
@@ -450,6 +468,8 @@ class OffboardClient:
                     motors = self.encoder.last_motor_commands if self.setpoint_mode == "actuators" else None
                     self.flight_log.record(t, segment, state, reference, command, motors,
                                            (state.t, latency * 1e3))
+            elif self.phase is Phase.SPOOL_DOWN and self.flies_reference:
+                self.link.send(self.encoder.encode_reference(mav, self.reference, stamp_ms))
             elif self.phase is Phase.SPOOL_DOWN:
                 fraction = max(0.0, 1.0 - (state.t - self._spool_start) / self.options.spool_down_time)
                 command = Command(thrust=self._spool_thrust * fraction, attitude=(0.0, 0.0, state.yaw))
@@ -459,7 +479,7 @@ class OffboardClient:
             else:
                 if self._stream_start is None:
                     self._stream_start = state.t
-                self.link.send(self.encoder.idle(mav, stamp_ms, self._start_yaw))
+                self.link.send(self.encoder.idle(mav, stamp_ms, self._start_yaw, state))
         except NonFiniteCommand as error:
             self._trip = str(error)
         except Exception as error:  # a bug in a law must not leave the vehicle without a pilot
