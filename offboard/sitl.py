@@ -1,0 +1,127 @@
+"""PX4 SITL as an external program, for the tests and benchmarks that fly real PX4.
+
+The bundle (a prebuilt PX4 with its SIH quadrotor, lockstep, MAVLink on loopback) is found only
+through the environment variable ``PX4_SITL_DIR``: its ``start.sh -i N --speed F`` prints
+``KEY=VALUE`` lines (RUNDIR, PID, INSTANCE, SYSID, API_PORT) and returns at once; ``stop.sh
+RUNDIR`` stops that PX4 and removes its run directory. Instance N binds ports 14580+N and
+18570+N, sends its API link to 14540+N and takes system id N+1, and PX4's lock files are
+machine-wide per instance: parallel users need distinct instances, and every start must be
+stopped (PX4 runs in its own session and outlives its caller).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+
+ENVIRONMENT_VARIABLE = "PX4_SITL_DIR"
+
+
+class SitlUnavailable(RuntimeError):
+    """PX4 SITL could not be started (not configured, or start.sh refused)."""
+
+
+def bundle_dir() -> Path | None:
+    """The PX4 SITL bundle from ``PX4_SITL_DIR``, or None when it is not set."""
+    value = os.environ.get(ENVIRONMENT_VARIABLE)
+    return Path(value) if value else None
+
+
+def unavailable_reason() -> str | None:
+    """Why PX4 SITL cannot run here (one line), or None if it can."""
+    bundle = bundle_dir()
+    if bundle is None:
+        return f"{ENVIRONMENT_VARIABLE} is not set (point it at a PX4 SITL SIH bundle to fly real PX4)"
+    if not (bundle / "start.sh").is_file():
+        return f"{ENVIRONMENT_VARIABLE}={bundle}: no start.sh there"
+    return None
+
+
+@dataclass
+class Px4Instance:
+    """One running PX4 SITL; ``stop()`` ends it (idempotent)."""
+
+    rundir: Path
+    pid: int
+    instance: int
+    system_id: int
+    api_port: int
+    speed: float
+    bundle: Path
+    stopped: bool = False
+
+    @property
+    def url(self) -> str:
+        """Where ``quad-offboard fly --connect`` listens for this PX4's API link."""
+        return f"udpin://127.0.0.1:{self.api_port}"
+
+    @property
+    def log_path(self) -> Path:
+        return self.rundir / "px4.log"
+
+    def alive(self) -> bool:
+        try:
+            os.kill(self.pid, 0)
+        except OSError:
+            return False
+        return True
+
+    def kill(self) -> None:
+        """SIGKILL PX4 (a crash, as far as the client can tell); the run directory stays."""
+        try:
+            os.kill(self.pid, 9)
+        except OSError:
+            pass
+
+    def stop(self, keep: bool = False) -> None:
+        if self.stopped:
+            return
+        self.stopped = True
+        command = ["bash", str(self.bundle / "stop.sh")] + (["--keep"] if keep else []) + [str(self.rundir)]
+        subprocess.run(command, capture_output=True, text=True, timeout=30)
+
+    def __enter__(self) -> "Px4Instance":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def start(instance: int = 0, speed: float = 1.0, parameters: dict[str, float] | None = None,
+          logging: bool = False) -> Px4Instance:
+    """Start PX4 SITL instance ``instance`` at ``speed``; ``parameters`` are set at boot
+    (``PX4_PARAM_<NAME>``); without ``logging`` PX4 writes no ULog."""
+    reason = unavailable_reason()
+    if reason:
+        raise SitlUnavailable(reason)
+    bundle = bundle_dir()
+    env = dict(os.environ)
+    for key in [k for k in env if k.startswith("PX4_PARAM_")]:
+        del env[key]
+    if not logging:
+        env["PX4_PARAM_SDLOG_BACKEND"] = "0"
+    for name, value in (parameters or {}).items():
+        env[f"PX4_PARAM_{name}"] = f"{value:g}" if isinstance(value, float) else str(value)
+    run = subprocess.run(["bash", str(bundle / "start.sh"), "-i", str(instance), "--speed", f"{speed:g}"],
+                         capture_output=True, text=True, env=env, timeout=30)
+    if run.returncode != 0:
+        raise SitlUnavailable(f"PX4 SITL instance {instance} did not start: {run.stderr.strip()[-500:]}")
+    info = dict(line.split("=", 1) for line in run.stdout.splitlines() if "=" in line)
+    return Px4Instance(rundir=Path(info["RUNDIR"]), pid=int(info["PID"]), instance=int(info["INSTANCE"]),
+                       system_id=int(info["SYSID"]), api_port=int(info["API_PORT"]), speed=speed, bundle=bundle)
+
+
+def start_free(first_instance: int = 0, speed: float = 1.0, attempts: int = 8, **kwargs) -> Px4Instance:
+    """Start PX4 on the first instance number from ``first_instance`` that is free (another PX4
+    on this machine may hold one)."""
+    last = None
+    for instance in range(first_instance, first_instance + attempts):
+        try:
+            return start(instance, speed, **kwargs)
+        except SitlUnavailable as error:
+            last = error
+            if unavailable_reason():
+                raise
+    raise SitlUnavailable(f"no free PX4 instance in {first_instance}..{first_instance + attempts - 1}: {last}")
