@@ -16,18 +16,41 @@ from functools import cached_property
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from offboard.errors import InputError
+from offboard.input_file import is_file, join_key_path, load_yaml, quote
 
 PRESET_DIR = Path(__file__).with_name("presets")
 STANDARD_GRAVITY = 9.80665  # m/s^2, the value PX4 uses (CONSTANTS_ONE_G)
 
-# Strict floats: a YAML boolean must not pass as 1.0, and inf/nan are never physical here.
-Finite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
-Positive = Annotated[float, Field(gt=0, strict=True, allow_inf_nan=False)]
-NonNegative = Annotated[float, Field(ge=0, strict=True, allow_inf_nan=False)]
+# Strict floats (a YAML boolean must not pass as 1.0), never inf or nan, each in a stated range
+# wide enough for any multirotor from a 20 g toy to a 1000 kg lifter, and narrow enough that no
+# product of them (k_f omega^2, thrust x rotors) can overflow.
+def _number(*, gt: float | None = None, ge: float | None = None, le: float | None = None):
+    return Annotated[float, Field(strict=True, allow_inf_nan=False, gt=gt, ge=ge, le=le)]
+
+
+MAX_ROTOR_OFFSET = 10.0  # [m]
+MAX_ROTOR_SPEED = 20000.0  # [rad/s], about 190,000 rpm
+MAX_ROTOR_THRUST = 10000.0  # [N]
+MAX_ROTORS = 16
+# Condition number of the mixer's effectiveness matrix (thrust, roll, pitch, yaw) beyond which a
+# rotor layout is refused as nearly singular; the presets are at 40 to 63.
+MAX_EFFECTIVENESS_CONDITION = 1.0e4
+NAME_PATTERN = r"^[A-Za-z0-9_][A-Za-z0-9_.+ -]{0,63}$"
+
+RotorOffset = _number(ge=-MAX_ROTOR_OFFSET, le=MAX_ROTOR_OFFSET)
+RotorSpeed = _number(gt=0, le=MAX_ROTOR_SPEED)
+RotorSpeedOrZero = _number(ge=0, le=MAX_ROTOR_SPEED)
+RotorThrust = _number(gt=0, le=MAX_ROTOR_THRUST)
+Mass = _number(gt=0, le=1000.0)
+Gravity = _number(gt=0, le=100.0)
+Inertia = _number(gt=0, le=1000.0)
+RotorInertia = _number(ge=0, le=1.0)
+Unit = _number(gt=0, le=1.0)  # thrust and moment coefficients
+MotorTimeConstant = _number(ge=0.001, le=2.0)  # at least a millisecond: the mock's physics runs at 1 kHz
+Damping = _number(ge=0, le=100.0)
 
 
 class _Strict(BaseModel):
@@ -35,8 +58,8 @@ class _Strict(BaseModel):
 
 
 class Rotor(_Strict):
-    x: Finite = Field(description="position along body x (forward) [m]")
-    y: Finite = Field(description="position along body y (left) [m]")
+    x: RotorOffset = Field(description="position along body x (forward) [m]")
+    y: RotorOffset = Field(description="position along body y (left) [m]")
     spin: Literal[1, -1] = Field(description="+1: angular velocity along body +z (CCW from above)")
 
 
@@ -44,9 +67,18 @@ class QuadraticThrust(_Strict):
     """Thrust quadratic in rotor speed, rotor speed linear in the command u in [0, 1]."""
 
     kind: Literal["quadratic"]
-    thrust_coefficient: Positive = Field(description="k_f: thrust = k_f * omega^2 [N/(rad/s)^2]")
-    omega_max: Positive = Field(description="rotor speed at u = 1 [rad/s]")
-    omega_min: NonNegative = Field(0.0, description="rotor speed at u = 0 [rad/s]")
+    thrust_coefficient: Unit = Field(description="k_f: thrust = k_f * omega^2 [N/(rad/s)^2]")
+    omega_max: RotorSpeed = Field(description="rotor speed at u = 1 [rad/s]")
+    omega_min: RotorSpeedOrZero = Field(0.0, description="rotor speed at u = 0 [rad/s]")
+
+    @model_validator(mode="after")
+    def _speed_range(self) -> "QuadraticThrust":
+        if self.omega_min >= self.omega_max:
+            raise ValueError(f"omega_min {self.omega_min:g} rad/s must be below omega_max {self.omega_max:g} rad/s")
+        if self.thrust_max > MAX_ROTOR_THRUST:
+            raise ValueError(f"thrust_coefficient x omega_max^2 = {self.thrust_max:.4g} N per rotor, "
+                             f"beyond {MAX_ROTOR_THRUST:g} N")
+        return self
 
     @property
     def thrust_max(self) -> float:
@@ -57,8 +89,8 @@ class LinearThrust(_Strict):
     """Thrust linear in the command u in [0, 1] (PX4 SIH)."""
 
     kind: Literal["linear"]
-    thrust_max: Positive = Field(description="rotor thrust at u = 1 [N]")
-    omega_max: Positive = Field(
+    thrust_max: RotorThrust = Field(description="rotor thrust at u = 1 [N]")
+    omega_max: RotorSpeed = Field(
         1000.0, description="nominal rotor speed at u = 1, used only for the gyroscopic term [rad/s]"
     )
 
@@ -67,30 +99,31 @@ ThrustModel = Annotated[Union[QuadraticThrust, LinearThrust], Field(discriminato
 
 
 class VehicleParams(_Strict):
-    name: str
-    source: str = Field(description="where the numbers come from")
+    name: str = Field(pattern=NAME_PATTERN, description="letters, digits, _ . + - and spaces, up to 64")
+    source: str = Field(max_length=1000, description="where the numbers come from")
     frame: Literal["x", "+", "custom"] = "custom"
-    mass: Positive = Field(description="[kg]")
-    gravity: Positive = Field(STANDARD_GRAVITY, description="[m/s^2]")
-    ixx: Positive = Field(description="[kg m^2]")
-    iyy: Positive = Field(description="[kg m^2]")
-    izz: Positive = Field(description="[kg m^2]")
-    rotors: tuple[Rotor, ...] = Field(min_length=3)
+    mass: Mass = Field(description="[kg]")
+    gravity: Gravity = Field(STANDARD_GRAVITY, description="[m/s^2]")
+    ixx: Inertia = Field(description="[kg m^2]")
+    iyy: Inertia = Field(description="[kg m^2]")
+    izz: Inertia = Field(description="[kg m^2]")
+    rotors: tuple[Rotor, ...] = Field(min_length=3, max_length=MAX_ROTORS)
     thrust: ThrustModel
-    moment_constant: Positive = Field(description="k_m: rotor drag torque = k_m * thrust [m]")
-    rotor_inertia: NonNegative = Field(0.0, description="J_r of one rotor about its axis [kg m^2]")
-    motor_tau_up: Positive = Field(description="first-order motor time constant, speeding up [s]")
-    motor_tau_down: Positive = Field(description="first-order motor time constant, slowing [s]")
-    linear_drag: NonNegative = Field(0.0, description="translational drag [N/(m/s)]")
-    angular_damping: NonNegative = Field(0.0, description="rotational damping [N m/(rad/s)]")
+    moment_constant: Unit = Field(description="k_m: rotor drag torque = k_m * thrust [m]")
+    rotor_inertia: RotorInertia = Field(0.0, description="J_r of one rotor about its axis [kg m^2]")
+    motor_tau_up: MotorTimeConstant = Field(description="first-order motor time constant, speeding up [s]")
+    motor_tau_down: MotorTimeConstant = Field(description="first-order motor time constant, slowing [s]")
+    linear_drag: Damping = Field(0.0, description="translational drag [N/(m/s)]")
+    angular_damping: Damping = Field(0.0, description="rotational damping [N m/(rad/s)]")
 
     @model_validator(mode="after")
     def _can_hover(self) -> "VehicleParams":
         weight = self.mass * self.gravity
         if self.max_collective_thrust <= weight:
             raise ValueError(
-                f"max collective thrust {self.max_collective_thrust:.3f} N does not exceed the "
-                f"weight {weight:.3f} N: the vehicle cannot hover"
+                f"max collective thrust {self.max_collective_thrust:.3f} N (thrust at u = 1 x "
+                f"{len(self.rotors)} rotors) does not exceed the weight {weight:.3f} N (mass x gravity): "
+                "the vehicle cannot hover"
             )
         return self
 
@@ -124,13 +157,41 @@ def preset_names() -> list[str]:
 DEFAULT_PRESET = "x500"
 
 
-def _format_validation_error(origin: str, error: ValidationError) -> str:
-    lines = [f"{origin}: invalid vehicle parameters"]
-    for item in error.errors():
-        where = ".".join(str(part) for part in item["loc"]) or "(top level)"
-        got = "" if item["type"] == "missing" else f" (got {item['input']!r})"
-        lines.append(f"  {where}: {item['msg']}{got}")
-    return "\n".join(lines)
+def format_errors(origin: str, error: ValidationError, key_path=None, limit: int = 3) -> str:
+    """One line: ``origin: key: what was wrong (got value); key2: ...``, at most ``limit`` keys
+    (then how many more), every value quoted short."""
+    key_path = key_path or join_key_path
+    items = error.errors()
+    parts = []
+    for item in items[:limit]:
+        where = key_path(tuple(item["loc"]))
+        message = item["msg"]
+        if item["type"] == "extra_forbidden":
+            message = "unknown key"
+        elif item["type"] != "missing" and "input" in item and not isinstance(item["input"], dict):
+            message += f" (got {quote(item['input'])})"
+        parts.append(f"{where}: {message}")
+    more = f" (and {len(items) - limit} more)" if len(items) > limit else ""
+    return f"{origin}: " + "; ".join(parts) + more
+
+
+def check_rotor_layout(params: VehicleParams, origin: str) -> None:
+    """Refuse rotors that cannot produce thrust, roll, pitch and yaw torque independently (all
+    at the origin, all on one line, ...), as the mixer sees them."""
+    import numpy as np
+
+    from mixers import mixer_for
+
+    try:
+        mixer = mixer_for(params)
+    except ValueError:
+        raise InputError(f"{origin}: rotors: the rotor positions and spins cannot produce thrust, roll, "
+                         "pitch and yaw torque independently (effectiveness matrix of rank < 4)") from None
+    condition = float(np.linalg.cond(mixer.effectiveness))
+    if not condition <= MAX_EFFECTIVENESS_CONDITION:
+        raise InputError(f"{origin}: rotors: the rotor layout is nearly singular (effectiveness condition "
+                         f"number {condition:.3g}, at most {MAX_EFFECTIVENESS_CONDITION:g}; "
+                         "check the positions, spins and moment_constant)")
 
 
 def params_from_mapping(data: object, origin: str) -> VehicleParams:
@@ -138,23 +199,21 @@ def params_from_mapping(data: object, origin: str) -> VehicleParams:
     if not isinstance(data, dict):
         raise InputError(f"{origin}: expected a mapping of vehicle parameters, got {type(data).__name__}")
     try:
-        return VehicleParams.model_validate(data)
+        params = VehicleParams.model_validate(data)
     except ValidationError as error:
-        raise InputError(_format_validation_error(origin, error)) from None
+        raise InputError(format_errors(origin, error)) from None
+    check_rotor_layout(params, origin)
+    return params
 
 
 def load_params(name_or_path: str | Path = DEFAULT_PRESET) -> VehicleParams:
     """A preset by name (``x500``, ``px4_sih``, ``os4``, ``crazyflie``) or a YAML file by path."""
     text = str(name_or_path)
     path = Path(text)
-    if not text.endswith((".yaml", ".yml")) and (PRESET_DIR / f"{text}.yaml").is_file():
+    if not text.endswith((".yaml", ".yml")) and is_file(PRESET_DIR / f"{text}.yaml"):
         path = PRESET_DIR / f"{text}.yaml"
-    elif not path.is_file():
+    elif not is_file(path):
         raise InputError(
-            f"vehicle {text!r}: no such preset or file (presets: {', '.join(preset_names())})"
+            f"vehicle {quote(text, 80)}: no such preset or file (presets: {', '.join(preset_names())})"
         )
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as error:
-        raise InputError(f"{path}: not valid YAML: {error}") from None
-    return params_from_mapping(data, str(path))
+    return params_from_mapping(load_yaml(path), str(path))
