@@ -6,16 +6,15 @@ Every error is an ``InputError`` whose message names the file, the key path (e.g
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
-import yaml
 from pydantic import ValidationError
 
 from missions.mission import Mission
 from missions.schema import MissionSpec
 from offboard.errors import InputError
-from offboard.model.params import load_params, preset_names
+from offboard.input_file import is_file, key_text, load_json, load_yaml, quote
+from offboard.model.params import format_errors, load_params, preset_names
 
 BUNDLED_DIR = Path(__file__).resolve().parent
 
@@ -36,29 +35,21 @@ def _key_path(loc: tuple) -> str:
         elif isinstance(previous, int) and part in SEGMENT_TYPES:
             text += f" ({part})"  # the tag pydantic adds for a discriminated union
         else:
-            text += ("." if text else "") + str(part)
+            text += ("." if text else "") + key_text(part)
         previous = part
     return text or "(top level)"
 
 
 def format_validation_error(origin: str, error: ValidationError) -> str:
-    lines = [f"{origin}: invalid mission"]
-    for item in error.errors():
-        where = _key_path(tuple(item["loc"]))
-        message = item["msg"]
-        if item["type"] == "extra_forbidden":
-            message = "unknown key (not part of the mission schema)"
-        elif item["type"] != "missing" and "input" in item and not isinstance(item["input"], (dict, list)):
-            message += f" (got {item['input']!r})"
-        lines.append(f"  {where}: {message}")
-    return "\n".join(lines)
+    """One line naming the file, each key path and what was expected."""
+    return format_errors(origin, error, _key_path)
 
 
 def _resolve_vehicle(name: str, origin: str, base_dir: Path | None):
     candidate = Path(name)
     if name not in preset_names() and base_dir is not None and not candidate.is_absolute():
         relative = base_dir / candidate
-        if relative.is_file():
+        if is_file(relative):
             name = str(relative)
     try:
         return load_params(name)
@@ -86,6 +77,7 @@ def mission_from_mapping(data: object, origin: str, base_dir: Path | None = None
         limits=spec.limits,
         segments=tuple(spec.segments),
         land=spec.land,
+        geofence=spec.geofence,
         vehicle_name=spec.vehicle,
         source=origin,
         description=spec.description,
@@ -97,28 +89,18 @@ def load_mission(name_or_path: str | Path) -> Mission:
     a ``mission.yaml`` path, or a QGroundControl ``.plan`` path."""
     text = str(name_or_path)
     path = Path(text)
-    if path.suffix == "" and (BUNDLED_DIR / f"{text}.yaml").is_file():
+    if path.suffix == "" and is_file(BUNDLED_DIR / f"{text}.yaml"):
         path = BUNDLED_DIR / f"{text}.yaml"
-    elif not path.is_file():
+    elif not is_file(path):
         raise InputError(
-            f"mission {text!r}: no such bundled mission or file (bundled: {', '.join(bundled_mission_names())})"
+            f"mission {quote(text, 80)}: no such bundled mission or file "
+            f"(bundled: {', '.join(bundled_mission_names())})"
         )
     origin = str(path)
-    try:
-        content = path.read_text()
-    except (OSError, UnicodeDecodeError) as error:
-        raise InputError(f"{origin}: cannot read: {error}") from None
     if path.suffix == ".plan":
         from missions.qgc import plan_to_mapping
 
-        try:
-            plan = json.loads(content)
-        except json.JSONDecodeError as error:
-            raise InputError(f"{origin}: not valid JSON: {error}") from None
-        data = plan_to_mapping(plan, origin)
+        data = plan_to_mapping(load_json(path), origin)
     else:
-        try:
-            data = yaml.safe_load(content)
-        except yaml.YAMLError as error:
-            raise InputError(f"{origin}: not valid YAML: {error}") from None
+        data = load_yaml(path)
     return mission_from_mapping(data, origin, path.parent, default_name=path.stem)

@@ -12,6 +12,7 @@ Positions are ENU metres about the take-off point (z up).
     control_rate_hz: 250
     takeoff_altitude: 2.0          # [m]
     limits: {max_position_error: 1.0, max_tilt: 0.61, stale_telemetry: 0.5, ...}
+    geofence: {radius: 100, max_altitude: 50, min_altitude: 0}   # [m] about home
     segments:                      # played in order after take-off; each has a `name`
       - {type: hover, duration: 3}
       - {type: figure8, center: [0, 0, 2], amplitude_x: 2, amplitude_y: 1, period: 8, cycles: 2}
@@ -19,20 +20,54 @@ Positions are ENU metres about the take-off point (z up).
 
 A segment that starts somewhere other than where the previous one ended (position, velocity,
 acceleration, yaw) is entered through a smooth lead-in segment named ``<name>_lead_in``.
+
+Every number must be finite and in its field's range (the constants and ``_number`` bounds
+below); what only the whole flight can show (thrust, tilt, the geofence) is checked on the
+timeline by ``missions.mission.check_mission``.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from offboard.control import CONTROLLER_NAMES  # the registry of control laws (re-exported)
+from offboard.input_file import join_key_path, quote
+from offboard.model.params import NAME_PATTERN
+
 SETPOINT_MODES = ("attitude", "rates", "actuators")
 
-Positive = Annotated[float, Field(gt=0)]
-NonNegative = Annotated[float, Field(ge=0)]
-Vec3 = tuple[float, float, float]
+# Every number is a strict float (a YAML boolean or a quoted number is refused), finite, and in
+# the range below; the ranges are the README's (Missions).
+MAX_DURATION = 3600.0  # [s] any one segment, a lap count times its period included
+MIN_PERIOD = 0.1  # [s] of a circle or figure-8
+MIN_RISE_TIME = 0.01  # [s] of a smooth step (0 is a true step)
+MAX_COORDINATE = 10000.0  # [m] any position or offset component, and the largest geofence
+MAX_GAIN = 1.0e6  # |every number under gains|
+MAX_SEGMENTS = 100
+MAX_WAYPOINTS = 1000
+MAX_SMOOTH_WAYPOINTS = 100  # stop: false solves one quadratic programme over all of them
+
+
+def _number(*, gt: float | None = None, ge: float | None = None, lt: float | None = None,
+             le: float | None = None):
+    return Annotated[float, Field(strict=True, allow_inf_nan=False, gt=gt, ge=ge, lt=lt, le=le)]
+
+
+Duration = _number(gt=0, le=MAX_DURATION)
+NonNegativeDuration = _number(ge=0, le=MAX_DURATION)
+Period = _number(ge=MIN_PERIOD, le=MAX_DURATION)
+Count = _number(gt=0, le=1000.0)  # laps, cycles
+Coordinate = _number(ge=-MAX_COORDINATE, le=MAX_COORDINATE)
+Length = _number(gt=0, le=MAX_COORDINATE)
+Angle = _number(ge=-math.tau, le=math.tau)  # yaws, yaw offsets, phases [rad]
+Speed = _number(ge=0.01, le=20.0)
+Acceleration = _number(ge=0.01, le=50.0)
+YawRate = _number(ge=0.01, le=10.0)
+Vec3 = tuple[Coordinate, Coordinate, Coordinate]
+Name = Annotated[str, Field(pattern=NAME_PATTERN)]
 
 
 class _Strict(BaseModel):
@@ -40,75 +75,116 @@ class _Strict(BaseModel):
 
 
 class Limits(_Strict):
-    max_position_error: Positive = Field(1.0, description="abort beyond this tracking error [m]")
-    max_tilt: Positive = Field(0.61, description="abort beyond this tilt from level [rad] (35 deg)")
-    stale_telemetry: Positive = Field(0.5, description="abort when telemetry is older than this [s]")
-    lyapunov_growth_time: Positive = Field(
+    max_position_error: _number(gt=0, le=100.0) = Field(1.0, description="abort beyond this tracking error [m]")
+    max_tilt: _number(gt=0, lt=math.pi / 2) = Field(
+        0.61, description="abort beyond this tilt from level [rad] (35 deg)")
+    stale_telemetry: _number(gt=0, le=10.0) = Field(0.5, description="abort when telemetry is older than this [s]")
+    lyapunov_growth_time: _number(gt=0, le=600.0) = Field(
         2.0, description="abort when the Lyapunov function keeps growing this long [s]"
     )
-    max_speed: Positive = Field(3.0, description="speed limit of generated moves and lead-ins [m/s]")
-    max_acceleration: Positive = Field(3.0, description="acceleration limit of generated moves [m/s^2]")
-    max_yaw_rate: Positive = Field(1.0, description="yaw rate limit of generated moves [rad/s]")
-    takeoff_speed: Positive = Field(1.0, description="peak climb speed of the take-off [m/s]")
+    max_speed: Speed = Field(3.0, description="speed limit of generated moves and lead-ins [m/s]")
+    max_acceleration: Acceleration = Field(3.0, description="acceleration limit of generated moves [m/s^2]")
+    max_yaw_rate: YawRate = Field(1.0, description="yaw rate limit of generated moves [rad/s]")
+    takeoff_speed: _number(ge=0.01, le=10.0) = Field(1.0, description="peak climb speed of the take-off [m/s]")
+
+
+class Geofence(_Strict):
+    """A cylinder about home (the take-off point) that no part of the planned reference may leave."""
+
+    radius: Length = Field(100.0, description="largest horizontal distance from home [m]")
+    max_altitude: _number(gt=0, le=MAX_COORDINATE) = Field(50.0, description="highest point above home [m]")
+    min_altitude: _number(ge=-MAX_COORDINATE, le=0) = Field(
+        0.0, description="lowest point, relative to home (negative: below it) [m]")
 
 
 class Land(_Strict):
-    speed: Positive = Field(0.5, description="peak descent speed [m/s]")
-    settle: NonNegative = Field(1.0, description="time held on the ground at the end [s]")
+    speed: _number(ge=0.01, le=5.0) = Field(0.5, description="peak descent speed [m/s]")
+    settle: _number(ge=0, le=60.0) = Field(1.0, description="time held on the ground at the end [s]")
 
 
 class HoverSegment(_Strict):
     type: Literal["hover"]
-    name: str = "hover"
-    duration: Positive = Field(description="[s]")
+    name: Name = "hover"
+    duration: Duration = Field(description="[s]")
     position: Vec3 | None = Field(None, description="[m] ENU; default: where the previous segment ended")
-    yaw: float | None = Field(None, description="[rad]; default: the previous yaw")
+    yaw: Angle | None = Field(None, description="[rad]; default: the previous yaw")
 
 
 class StepSegment(_Strict):
     type: Literal["step"]
-    name: str = "step"
-    duration: Positive = Field(description="rise plus hold [s]")
+    name: Name = "step"
+    duration: Duration = Field(description="rise plus hold [s]")
     offset: Vec3 = Field((0.0, 0.0, 0.0), description="[m] ENU, relative to where the previous segment ended")
-    yaw_offset: float = Field(0.0, description="[rad], relative to the previous yaw")
-    rise_time: NonNegative = Field(
+    yaw_offset: Angle = Field(0.0, description="[rad], relative to the previous yaw")
+    rise_time: NonNegativeDuration = Field(
         1.5, description="[s]; > 0: smooth minimum-snap step; 0: a true (discontinuous) step"
     )
+
+    @field_validator("rise_time")
+    @classmethod
+    def _rise_time_floor(cls, value: float) -> float:
+        if 0.0 < value < MIN_RISE_TIME:
+            raise ValueError(f"expected 0 (a true step) or at least {MIN_RISE_TIME:g} s, got {value:g}")
+        return value
+
+    @model_validator(mode="after")
+    def _rise_within_duration(self) -> "StepSegment":
+        if self.rise_time > self.duration:
+            raise ValueError(f"rise_time {self.rise_time:g} s is longer than duration {self.duration:g} s "
+                             "(the duration is the rise plus the hold)")
+        return self
+
+
+def _within_duration(period: float, count: float, what: str) -> None:
+    if period * count > MAX_DURATION:
+        raise ValueError(f"period x {what} = {period * count:g} s, longer than {MAX_DURATION:g} s")
 
 
 class CircleSegment(_Strict):
     type: Literal["circle"]
-    name: str = "circle"
+    name: Name = "circle"
     center: Vec3 = Field(description="[m] ENU")
-    radius: Positive = Field(description="[m]")
-    period: Positive = Field(description="time of one lap [s]")
-    laps: Positive = 1.0
-    phase: float = Field(0.0, description="start angle about the centre, from +x (east) [rad]")
+    radius: Length = Field(description="[m]")
+    period: Period = Field(description="time of one lap [s]")
+    laps: Count = 1.0
+    phase: Angle = Field(0.0, description="start angle about the centre, from +x (east) [rad]")
     direction: Literal[1, -1] = Field(1, description="+1 counter-clockwise seen from above")
-    yaw: float = Field(0.0, description="[rad], held")
+    yaw: Angle = Field(0.0, description="[rad], held")
+
+    @model_validator(mode="after")
+    def _duration(self) -> "CircleSegment":
+        _within_duration(self.period, self.laps, "laps")
+        return self
 
 
 class Figure8Segment(_Strict):
     type: Literal["figure8"]
-    name: str = "figure8"
+    name: Name = "figure8"
     center: Vec3 = Field(description="[m] ENU")
-    amplitude_x: Positive = Field(2.0, description="x = cx + ax sin(2 pi t / period) [m]")
-    amplitude_y: Positive = Field(1.0, description="y = cy + ay sin(4 pi t / period) [m]")
-    period: Positive = Field(8.0, description="[s]")
-    cycles: Positive = 1.0
-    yaw: float = Field(0.0, description="[rad], held")
+    amplitude_x: Length = Field(2.0, description="x = cx + ax sin(2 pi t / period) [m]")
+    amplitude_y: Length = Field(1.0, description="y = cy + ay sin(4 pi t / period) [m]")
+    period: Period = Field(8.0, description="[s]")
+    cycles: Count = 1.0
+    yaw: Angle = Field(0.0, description="[rad], held")
+
+    @model_validator(mode="after")
+    def _duration(self) -> "Figure8Segment":
+        _within_duration(self.period, self.cycles, "cycles")
+        return self
 
 
 class WaypointsSegment(_Strict):
     type: Literal["waypoints"]
-    name: str = "waypoints"
-    points: list[Vec3] = Field(min_length=1, description="[m] ENU, flown in order from the current position")
-    yaws: list[float | None] | None = Field(None, description="[rad] per point (null: keep)")
-    max_speed: Positive | None = Field(None, description="[m/s]; default: limits.max_speed")
-    max_acceleration: Positive | None = Field(None, description="[m/s^2]; default: limits.max_acceleration")
+    name: Name = "waypoints"
+    points: list[Vec3] = Field(min_length=1, max_length=MAX_WAYPOINTS,
+                               description="[m] ENU, flown in order from the current position")
+    yaws: list[Angle | None] | None = Field(None, description="[rad] per point (null: keep)")
+    max_speed: Speed | None = Field(None, description="[m/s]; default: limits.max_speed")
+    max_acceleration: Acceleration | None = Field(None, description="[m/s^2]; default: limits.max_acceleration")
     smoothing: Literal["min_jerk", "min_snap"] = "min_snap"
-    dwell: NonNegative = Field(0.0, description="time held at each waypoint [s]")
-    stop: bool = Field(True, description="stop at each waypoint (true) or fly through them on one smooth path")
+    dwell: NonNegativeDuration = Field(0.0, description="time held at each waypoint [s]")
+    stop: bool = Field(True, strict=True,
+                       description="stop at each waypoint (true) or fly through them on one smooth path")
 
     @model_validator(mode="after")
     def _dwell_needs_stop(self) -> "WaypointsSegment":
@@ -116,6 +192,9 @@ class WaypointsSegment(_Strict):
             raise ValueError("dwell > 0 needs stop: true (a path flown through waypoints cannot hold at them)")
         if self.yaws is not None and len(self.yaws) != len(self.points):
             raise ValueError(f"yaws has {len(self.yaws)} entries for {len(self.points)} points")
+        if not self.stop and len(self.points) > MAX_SMOOTH_WAYPOINTS:
+            raise ValueError(f"stop: false takes at most {MAX_SMOOTH_WAYPOINTS} points, got {len(self.points)} "
+                             "(split the path into several segments)")
         return self
 
 
@@ -125,18 +204,40 @@ Segment = Annotated[
 ]
 
 
+def _finite_gains(value: Any, path: tuple) -> None:
+    """Every number under ``gains`` finite and within +-MAX_GAIN (the law's own schema, in
+    offboard.control, judges names and ranges); strings and booleans are left to it."""
+    if isinstance(value, dict):
+        for key, item in value.items():
+            _finite_gains(item, (*path, key))
+    elif isinstance(value, (list, tuple)):
+        for i, item in enumerate(value):
+            _finite_gains(item, (*path, i))
+    elif isinstance(value, (int, float)) and not isinstance(value, bool):
+        if not abs(value) <= MAX_GAIN:  # also NaN
+            raise ValueError(f"{join_key_path(path)}: expected a finite number within +-{MAX_GAIN:g}, "
+                             f"got {quote(value)}")
+
+
 class MissionSpec(_Strict):
-    name: str | None = None
-    description: str = ""
-    vehicle: str = "x500"
+    name: Name | None = None
+    description: str = Field("", max_length=2000)
+    vehicle: str = Field("x500", min_length=1, max_length=1024)
     controller: Literal[CONTROLLER_NAMES] = "backstepping"
     gains: dict[str, Any] = Field(default_factory=dict)
     setpoint: Literal["attitude", "rates", "actuators"] = "attitude"
-    control_rate_hz: Positive = 250.0
-    takeoff_altitude: Positive = Field(2.0, description="[m] above the start point")
+    control_rate_hz: _number(ge=10.0, le=1000.0) = 250.0
+    takeoff_altitude: _number(ge=0.1, le=MAX_COORDINATE) = Field(2.0, description="[m] above the start point")
     limits: Limits = Limits()
-    segments: list[Segment] = Field(min_length=1)
+    geofence: Geofence = Geofence()
+    segments: list[Segment] = Field(min_length=1, max_length=MAX_SEGMENTS)
     land: Land = Land()
+
+    @field_validator("gains")
+    @classmethod
+    def _gains_are_finite(cls, gains: dict[str, Any]) -> dict[str, Any]:
+        _finite_gains(gains, ())
+        return gains
 
     @model_validator(mode="after")
     def _segment_names(self) -> "MissionSpec":
