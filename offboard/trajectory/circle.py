@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 
 from offboard.trajectory.base import ReferencePoint, Vector3
+from offboard.trajectory.bounds import Bounds, tilt_and_thrust
 
 
 class Circle:
@@ -50,3 +51,12 @@ class Circle:
             (r4 * c, r4 * s, 0.0),
             self.yaw,
         )
+
+    def bounds(self, gravity: float) -> Bounds:
+        """Exact over a whole lap (every derivative has the constant norm r w^k), upper bounds
+        over part of one."""
+        r, w = self.radius, abs(self._w)
+        cx, cy, cz = self.center
+        tilt, thrust = tilt_and_thrust(r * w * w, 0.0, gravity)
+        return Bounds((cx - r, cy - r, cz), (cx + r, cy + r, cz), math.hypot(cx, cy) + r,
+                      r * w, r * w * w, r * w**3, 0.0, tilt, thrust)

@@ -11,6 +11,13 @@ from __future__ import annotations
 import math
 
 from offboard.trajectory.base import ReferencePoint, Vector3
+from offboard.trajectory.bounds import Bounds, tilt_and_thrust
+
+
+def _peak(a: float, b: float) -> float:
+    """max of a u + b u (1 - u) over u in [0, 1] (a, b >= 0)."""
+    u = 1.0 if b <= 0.0 else min(max((a + b) / (2.0 * b), 0.0), 1.0)
+    return a * u + b * u * (1.0 - u)
 
 
 class Figure8:
@@ -51,4 +58,20 @@ class Figure8:
             (-kx[3] * cx, -ky[3] * cy, 0.0),
             (kx[4] * sx, ky[4] * sy, 0.0),
             self.yaw,
+        )
+
+    def bounds(self, gravity: float) -> Bounds:
+        """Exact over a whole period, upper bounds over part of one. With u = sin^2(w t) and
+        sin^2(2 w t) = 4 u (1 - u): |p - c|^2 = ax^2 u + 4 ay^2 u (1 - u) and
+        |a|^2 / w^4 = ax^2 u + 64 ay^2 u (1 - u); with c = cos^2(w t), |v|^2 / w^2 =
+        ax^2 c + 4 ay^2 (2c - 1)^2 and |j|^2 / w^6 = ax^2 c + 64 ay^2 (2c - 1)^2 are convex in c,
+        largest at c = 1."""
+        ax, ay, w = self.amplitude_x, self.amplitude_y, self._w
+        cx, cy, cz = self.center
+        acceleration = w * w * math.sqrt(_peak(ax * ax, 64.0 * ay * ay))
+        tilt, thrust = tilt_and_thrust(acceleration, 0.0, gravity)
+        return Bounds(
+            (cx - ax, cy - ay, cz), (cx + ax, cy + ay, cz),
+            math.hypot(cx, cy) + math.sqrt(_peak(ax * ax, 4.0 * ay * ay)),
+            w * math.hypot(ax, 2.0 * ay), acceleration, w**3 * math.hypot(ax, 8.0 * ay), 0.0, tilt, thrust,
         )

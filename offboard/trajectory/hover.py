@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from offboard.trajectory.base import ReferencePoint, Vector3
+from offboard.trajectory.bounds import Bounds, at_rest
 
 
 class Hover:
@@ -16,3 +17,6 @@ class Hover:
 
     def at(self, t: float) -> ReferencePoint:
         return self._point
+
+    def bounds(self, gravity: float) -> Bounds:
+        return at_rest(self._point.position, gravity)

@@ -25,6 +25,7 @@ from typing import Sequence
 import numpy as np
 
 from offboard.trajectory.base import ReferencePoint
+from offboard.trajectory.bounds import Bounds, polynomial_bounds
 from offboard.trajectory.timeline import Chain
 
 ORDERS = {"min_jerk": 3, "min_snap": 4}
@@ -119,6 +120,12 @@ class _Piece:
             yaw=v[15], yaw_rate=v[16], yaw_acceleration=v[17],
         )
 
+    def bounds(self, gravity: float) -> Bounds:
+        # rows 0-2 and 15 hold x, y, z and yaw in local time; c_k tau^k = (c_k T^k) s^k
+        scale = self.duration ** self._powers
+        rows = [self._matrix[i] * scale for i in (0, 1, 2, 15)]
+        return polynomial_bounds(rows[:3], rows[3], self.duration, gravity)
+
 
 class SmoothPath:
     """A min-jerk or min-snap path through ``points`` (with ``yaws``), at rest at both ends,
@@ -165,3 +172,6 @@ class SmoothPath:
 
     def at(self, t: float) -> ReferencePoint:
         return self._chain.at(t)
+
+    def bounds(self, gravity: float) -> Bounds:
+        return self._chain.bounds(gravity)

@@ -8,8 +8,16 @@ integrated squared jerk (snap), so the move is the min-jerk (min-snap) trajector
 
 from __future__ import annotations
 
+import math
+
 from offboard.trajectory.base import ReferencePoint, Vector3
-from offboard.trajectory.polynomial import PROFILES, Polynomial
+from offboard.trajectory.bounds import Bounds, polynomial_range, tilt_and_thrust
+from offboard.trajectory.polynomial import PROFILES, Polynomial, derivative_coefficients
+
+# (smallest, largest) on [0, 1] of each profile h and of its first three derivatives in s
+PROFILE_RANGES = {
+    name: tuple(polynomial_range(derivative_coefficients(c, m)) for m in range(4)) for name, c in PROFILES.items()
+}
 
 
 class Move:
@@ -48,4 +56,25 @@ class Move:
             self.start_yaw + dyaw * h,
             dyaw * h1,
             dyaw * h2,
+        )
+
+    def bounds(self, gravity: float) -> Bounds:
+        """Exact: along a straight line every derivative is the profile's times the offset."""
+        (h_low, h_high), rate, accel, jerk = PROFILE_RANGES[self.profile]
+        T, delta = self.duration, self._delta
+        length, flat = math.hypot(*delta), math.hypot(delta[0], delta[1])
+        ends = [tuple(p + d * h for p, d in zip(self.start, delta)) for h in (h_low, h_high)]
+        peak_rate = max(map(abs, rate)) / T
+        # the acceleration is delta h''(s) / T^2: tilt and thrust are largest at the extremes of h''
+        tilts, thrusts = zip(*(tilt_and_thrust(flat * abs(k) / T**2, delta[2] * k / T**2, gravity) for k in accel))
+        return Bounds(
+            low=tuple(min(a, b) for a, b in zip(*ends)),
+            high=tuple(max(a, b) for a, b in zip(*ends)),
+            radius=max(math.hypot(e[0], e[1]) for e in ends),
+            speed=length * peak_rate,
+            acceleration=length * max(map(abs, accel)) / T**2,
+            jerk=length * max(map(abs, jerk)) / T**3,
+            yaw_rate=abs(self._delta_yaw) * peak_rate,
+            tilt=max(tilts),
+            specific_thrust=max(thrusts),
         )

@@ -11,6 +11,7 @@ Two flavours, chosen by ``rise_time``:
 from __future__ import annotations
 
 from offboard.trajectory.base import ReferencePoint, Vector3
+from offboard.trajectory.bounds import Bounds, at_rest
 from offboard.trajectory.move import Move
 
 
@@ -41,3 +42,8 @@ class Step:
         if self._move is not None and t < self.rise_time:
             return self._move.at(t)
         return self._final
+
+    def bounds(self, gravity: float) -> Bounds:
+        """A true step asks for nothing but its target (the law saturates its response)."""
+        final = at_rest(self._final.position, gravity)
+        return final if self._move is None else self._move.bounds(gravity).merge(final)

@@ -6,6 +6,7 @@ from bisect import bisect_right
 from typing import Sequence
 
 from offboard.trajectory.base import Reference, ReferencePoint
+from offboard.trajectory.bounds import Bounds, merge_all
 
 
 class Chain:
@@ -31,6 +32,9 @@ class Chain:
             return last.at(last.duration)
         i = self.index_at(t)
         return self.pieces[i].at(t - self.starts[i])
+
+    def bounds(self, gravity: float) -> Bounds:
+        return merge_all([piece.bounds(gravity) for piece in self.pieces])
 
 
 class Timeline:

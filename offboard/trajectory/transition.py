@@ -16,6 +16,7 @@ from typing import Callable
 import numpy as np
 
 from offboard.trajectory.base import ReferencePoint
+from offboard.trajectory.bounds import Bounds, polynomial_bounds
 from offboard.trajectory.polynomial import boundary_polynomial
 
 
@@ -63,6 +64,10 @@ class Transition:
             yaw_rate=v[16],
             yaw_acceleration=v[17],
         )
+
+    def bounds(self, gravity: float) -> Bounds:
+        return polynomial_bounds([axis.coefficients for axis in self._axes], self._yaw.coefficients,
+                                 self.duration, gravity)
 
     def peaks(self, samples: int = 200) -> tuple[float, float]:
         """Peak speed [m/s] and peak acceleration [m/s^2] along the transition."""

@@ -23,6 +23,10 @@ from offboard.trajectory.move import Move
 from offboard.trajectory.polynomial import PROFILE_PEAKS, rest_to_rest_duration
 from offboard.trajectory.timeline import Chain
 
+# A leg this short moves a few micrometres (at 50 m/s^2): it is skipped, since a polynomial
+# over a vanishing duration would overflow its 1/T^4 scales.
+MIN_LEG_DURATION = 1.0e-3  # [s]
+
 
 class Waypoints:
     def __init__(
@@ -61,7 +65,7 @@ class Waypoints:
                 rest_to_rest_duration(distance, max_speed, max_acceleration, profile),
                 rest_to_rest_duration(target_yaw - yaw, max_yaw_rate, 4.0 * max_yaw_rate, profile),
             )
-            if duration > 0.0:
+            if duration >= MIN_LEG_DURATION:
                 pieces.append(Move(here, point, duration, yaw, target_yaw, profile))
             if dwell > 0.0:
                 pieces.append(Hover(point, target_yaw, dwell))
@@ -91,3 +95,6 @@ class Waypoints:
 
     def at(self, t: float) -> ReferencePoint:
         return self._chain.at(t)
+
+    def bounds(self, gravity: float):
+        return self._chain.bounds(gravity)
