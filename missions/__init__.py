@@ -2,10 +2,10 @@
 bundled missions (``hover``, ``step``, ``circle``, ``figure8``, ``waypoints``)."""
 
 from missions.loader import bundled_mission_names, load_mission, mission_from_mapping
-from missions.mission import Mission, describe
-from missions.schema import CONTROLLER_NAMES, SETPOINT_MODES, Limits, MissionSpec
+from missions.mission import Mission, PlannedSegment, check_mission, describe
+from missions.schema import CONTROLLER_NAMES, SETPOINT_MODES, Geofence, Limits, MissionSpec
 
 __all__ = [
-    "CONTROLLER_NAMES", "Limits", "Mission", "MissionSpec", "SETPOINT_MODES", "bundled_mission_names",
-    "describe", "load_mission", "mission_from_mapping",
+    "CONTROLLER_NAMES", "Geofence", "Limits", "Mission", "MissionSpec", "PlannedSegment", "SETPOINT_MODES",
+    "bundled_mission_names", "check_mission", "describe", "load_mission", "mission_from_mapping",
 ]

@@ -1,4 +1,12 @@
-"""A validated mission and the timeline it flies: take-off, its segments, land."""
+"""A validated mission and the timeline it flies: take-off, its segments, land.
+
+``check_mission`` builds the whole timeline from the origin before anything is armed and
+refuses, naming the segment and by how much, a reference the vehicle cannot fly: more than
+``THRUST_MARGIN`` of its collective thrust, a tilt beyond ``TILT_MARGIN`` of ``limits.max_tilt``,
+a point outside the geofence, a flight longer than ``MAX_FLIGHT_TIME``. Peaks come from each
+segment's analytic bounds (``offboard.trajectory.bounds``), so the check takes the same time
+for any length of flight.
+"""
 
 from __future__ import annotations
 
@@ -8,16 +16,33 @@ from dataclasses import dataclass
 from typing import Any
 
 from missions.schema import (
-    CircleSegment, Figure8Segment, HoverSegment, Land, Limits, Segment, StepSegment, WaypointsSegment,
+    CircleSegment, Figure8Segment, Geofence, HoverSegment, Land, Limits, Segment, StepSegment, WaypointsSegment,
 )
+from offboard.errors import InputError
+from offboard.input_file import quote
 from offboard.model.params import VehicleParams
 from offboard.trajectory import (
     Chain, Circle, Figure8, Hover, Move, ReferencePoint, Step, Timeline, Waypoints,
     fit_transition, needs_transition, stop_point,
 )
+from offboard.trajectory.bounds import Bounds
 from offboard.trajectory.polynomial import rest_to_rest_duration
 
 Vec3 = tuple[float, float, float]
+
+# The reference may ask for at most this share of the vehicle's max collective thrust: the rest
+# is the laws' headroom for attitude torques, tracking errors and disturbances.
+THRUST_MARGIN = 0.8
+# ... and tilt the thrust axis by at most this share of limits.max_tilt, where the tilt monitor
+# aborts the flight, so that a tracking error does not trip it.
+TILT_MARGIN = 0.8
+MAX_FLIGHT_TIME = 7200.0  # [s] take-off to touchdown
+GEOFENCE_TOLERANCE = 1.0e-6  # [m]
+# A descent shorter than this is no descent: the landing's final hold is already on the ground.
+MIN_DESCENT = 1.0e-6  # [m]
+# What building a reference from bad numbers raises (ZeroDivisionError, OverflowError and numpy's
+# LinAlgError included); the timeline turns each into an InputError naming the segment.
+_BUILD_ERRORS = (ValueError, ArithmeticError)
 
 
 @dataclass(frozen=True)
@@ -41,6 +66,7 @@ class Mission:
     vehicle_name: str = "x500"
     source: str = ""
     description: str = ""
+    geofence: Geofence = Geofence()
 
     def replace(self, **changes) -> "Mission":
         return dataclasses.replace(self, **changes)
@@ -48,7 +74,10 @@ class Mission:
     def timeline(self, start_position: Vec3 = (0.0, 0.0, 0.0), start_yaw: float = 0.0) -> Timeline:
         """Take-off from ``start_position`` (on the ground, ENU [m]) with heading ``start_yaw``
         [rad] to ``takeoff_altitude`` above it, the segments (their positions are relative to
-        the start point), then ``land`` back down to the start altitude."""
+        the start point), then ``land`` back down to the start altitude.
+
+        A combination of values that no reference can be built from raises ``InputError``
+        naming the segment."""
         return build_timeline(self, tuple(float(v) for v in start_position), float(start_yaw))
 
 
@@ -64,11 +93,23 @@ def _rest(position: Vec3, yaw: float) -> ReferencePoint:
     return ReferencePoint(position=tuple(position), yaw=yaw)
 
 
+def segment_key(index: int, segment: Segment) -> str:
+    """How errors name a mission segment: ``segments[2] (figure8)``, ``segments[3] (hover 'settle')``."""
+    what = segment.type if segment.name == segment.type else f"{segment.type} {quote(segment.name)}"
+    return f"segments[{index}] ({what})"
+
+
+TAKEOFF_KEY = "takeoff (takeoff_altitude)"
+LAND_KEY = "land"
+
+
 class _Builder:
     def __init__(self, limits: Limits, origin: Vec3):
         self.limits = limits
         self.origin = origin
         self.pieces: list[tuple[str, Any]] = []
+        self.keys: list[str] = []  # the mission key each piece comes from
+        self.key = TAKEOFF_KEY
 
     def shift(self, v: Vec3) -> Vec3:
         return (v[0] + self.origin[0], v[1] + self.origin[1], v[2] + self.origin[2])
@@ -99,8 +140,12 @@ class _Builder:
             if turns:
                 start = dataclasses.replace(start, yaw=start.yaw + turns * math.tau)
         transition = fit_transition(end, start, limits.max_speed, limits.max_acceleration, min_duration=1.0)
-        self.pieces.append((f"{name}_lead_in", transition))
+        self.append(f"{name}_lead_in", transition, f"{self.key} lead-in")
         return transition.at(transition.duration)
+
+    def append(self, name: str, reference, key: str | None = None) -> None:
+        self.pieces.append((name, reference))
+        self.keys.append(key or self.key)
 
     def add(self, segment: Segment, end: ReferencePoint) -> ReferencePoint:
         limits = self.limits
@@ -132,59 +177,144 @@ class _Builder:
             )
         else:  # pragma: no cover - the schema admits only the types above
             raise TypeError(f"unknown segment {segment!r}")
-        self.pieces.append((segment.name, reference))
+        self.append(segment.name, reference)
         return reference.at(reference.duration)
 
 
-def build_timeline(mission: Mission, start_position: Vec3, start_yaw: float) -> Timeline:
+def _cannot_build(source: str, key: str, error: Exception) -> InputError:
+    return InputError(f"{source}: {key}: no reference can be built from these values "
+                      f"({type(error).__name__}: {quote(str(error), 160)[1:-1]})")
+
+
+def build_pieces(mission: Mission, start_position: Vec3, start_yaw: float) -> tuple[list[tuple[str, Any]], list[str]]:
+    """The timeline's (name, reference) pieces and the mission key each comes from."""
     limits = mission.limits
     builder = _Builder(limits, start_position)
-    top = builder.shift((0.0, 0.0, mission.takeoff_altitude))
-    climb = rest_to_rest_duration(mission.takeoff_altitude, limits.takeoff_speed, limits.max_acceleration, "min_snap")
-    takeoff = Move(start_position, top, climb, start_yaw, start_yaw)
-    builder.pieces.append(("takeoff", takeoff))
-    end = takeoff.at(takeoff.duration)
-    for segment in mission.segments:
-        end = builder.add(segment, end)
-    # land: come to rest if still moving, descend to the start altitude, settle on the ground
-    land_pieces = []
-    if not _is_at_rest(end):
-        stop = fit_transition(end, lambda T: stop_point(end, T), limits.max_speed, limits.max_acceleration, 1.0)
-        land_pieces.append(stop)
-        end = stop.at(stop.duration)
-    x, y, z = end.position
-    height = z - start_position[2]
-    if height > 0.0:
-        descent = rest_to_rest_duration(height, mission.land.speed, limits.max_acceleration, "min_snap")
-        land_pieces.append(Move(end.position, (x, y, start_position[2]), descent, end.yaw, end.yaw))
-    land_pieces.append(Hover((x, y, start_position[2]), end.yaw, mission.land.settle))
-    builder.pieces.append(("land", Chain(land_pieces)))
-    return Timeline(builder.pieces)
+    try:
+        top = builder.shift((0.0, 0.0, mission.takeoff_altitude))
+        climb = rest_to_rest_duration(mission.takeoff_altitude, limits.takeoff_speed, limits.max_acceleration,
+                                      "min_snap")
+        takeoff = Move(start_position, top, climb, start_yaw, start_yaw)
+        builder.append("takeoff", takeoff)
+        end = takeoff.at(takeoff.duration)
+        for index, segment in enumerate(mission.segments):
+            builder.key = segment_key(index, segment)
+            end = builder.add(segment, end)
+        # land: come to rest if still moving, descend to the start altitude, settle on the ground
+        builder.key = LAND_KEY
+        land_pieces = []
+        if not _is_at_rest(end):
+            stop = fit_transition(end, lambda T: stop_point(end, T), limits.max_speed, limits.max_acceleration, 1.0)
+            land_pieces.append(stop)
+            end = stop.at(stop.duration)
+        x, y, z = end.position
+        height = z - start_position[2]
+        if height > MIN_DESCENT:
+            descent = rest_to_rest_duration(height, mission.land.speed, limits.max_acceleration, "min_snap")
+            land_pieces.append(Move(end.position, (x, y, start_position[2]), descent, end.yaw, end.yaw))
+        land_pieces.append(Hover((x, y, start_position[2]), end.yaw, mission.land.settle))
+        builder.append("land", Chain(land_pieces))
+    except _BUILD_ERRORS as error:
+        raise _cannot_build(mission.source, builder.key, error) from None
+    return builder.pieces, builder.keys
+
+
+def build_timeline(mission: Mission, start_position: Vec3, start_yaw: float) -> Timeline:
+    pieces, _ = build_pieces(mission, start_position, start_yaw)
+    return Timeline(pieces)
+
+
+@dataclass(frozen=True)
+class PlannedSegment:
+    """One piece of the checked timeline: its name, the mission key it comes from, when it
+    flies [s] and what it asks for at its worst."""
+
+    name: str
+    key: str
+    start: float
+    duration: float
+    bounds: Bounds
+
+
+def _check_piece(mission: Mission, key: str, reference, bounds: Bounds) -> None:
+    source, fence, vehicle = mission.source, mission.geofence, mission.vehicle
+    if not (bounds.is_finite() and math.isfinite(reference.duration)):
+        raise InputError(f"{source}: {key}: its reference is not finite (the values overflow)")
+    if bounds.radius > fence.radius + GEOFENCE_TOLERANCE:
+        raise InputError(f"{source}: {key}: reaches {bounds.radius:.2f} m from home, "
+                         f"{bounds.radius - fence.radius:.2f} m beyond geofence.radius ({fence.radius:g} m)")
+    top, bottom = bounds.high[2], bounds.low[2]
+    if top > fence.max_altitude + GEOFENCE_TOLERANCE:
+        raise InputError(f"{source}: {key}: climbs to {top:.2f} m above home, {top - fence.max_altitude:.2f} m "
+                         f"above geofence.max_altitude ({fence.max_altitude:g} m)")
+    if bottom < fence.min_altitude - GEOFENCE_TOLERANCE:
+        raise InputError(f"{source}: {key}: descends to {bottom:.2f} m relative to home, "
+                         f"{fence.min_altitude - bottom:.2f} m below geofence.min_altitude ({fence.min_altitude:g} m)")
+    needed = vehicle.mass * bounds.specific_thrust
+    allowed = THRUST_MARGIN * vehicle.max_collective_thrust
+    if needed > allowed:
+        raise InputError(
+            f"{source}: {key}: needs {needed:.2f} N of collective thrust at its peak (vehicle mass "
+            f"{vehicle.mass:g} kg x {bounds.specific_thrust:.2f} m/s^2), {needed - allowed:.2f} N more than "
+            f"{100 * THRUST_MARGIN:.0f} % of the vehicle's {vehicle.max_collective_thrust:.2f} N")
+    allowed_tilt = TILT_MARGIN * mission.limits.max_tilt
+    if bounds.tilt > allowed_tilt:
+        raise InputError(
+            f"{source}: {key}: tilts the thrust {math.degrees(bounds.tilt):.1f} deg at its peak "
+            f"({bounds.acceleration:.2f} m/s^2), {math.degrees(bounds.tilt - allowed_tilt):.1f} deg more than "
+            f"{100 * TILT_MARGIN:.0f} % of limits.max_tilt ({math.degrees(mission.limits.max_tilt):.1f} deg)")
+
+
+def check_mission(mission: Mission) -> list[PlannedSegment]:
+    """Build the whole timeline from the origin (home, yaw 0) and refuse it with an ``InputError``
+    naming the segment when the vehicle cannot fly it (see the module docstring).
+
+    In flight the timeline is rebuilt from the position at arming; positions are relative to it,
+    so what is checked here is what flies."""
+    pieces, keys = build_pieces(mission, (0.0, 0.0, 0.0), 0.0)
+    gravity = mission.vehicle.gravity
+    planned, start = [], 0.0
+    for (name, reference), key in zip(pieces, keys):
+        try:
+            bounds = reference.bounds(gravity)
+        except _BUILD_ERRORS as error:
+            raise _cannot_build(mission.source, key, error) from None
+        planned.append(PlannedSegment(name, key, start, reference.duration, bounds))
+        start += reference.duration
+    # a segment's own demands first: a lead-in into an impossible path is impossible as a consequence
+    for piece, (_, reference) in sorted(zip(planned, pieces), key=lambda pair: pair[0].key.endswith(" lead-in")):
+        _check_piece(mission, piece.key, reference, piece.bounds)
+    if start > MAX_FLIGHT_TIME:
+        longest = max(planned, key=lambda p: p.duration)
+        raise InputError(f"{mission.source}: the flight lasts {start:.0f} s, longer than {MAX_FLIGHT_TIME:.0f} s "
+                         f"(the longest part: {longest.key}, {longest.duration:.0f} s)")
+    return planned
 
 
 def describe(mission: Mission) -> list[str]:
-    """Human-readable lines: what the mission flies and the peaks it asks for."""
-    timeline = mission.timeline()
+    """Human-readable lines: what the mission flies and the peaks it asks for (after
+    ``check_mission``, whose ``InputError`` it raises)."""
+    planned = check_mission(mission)
+    vehicle, fence = mission.vehicle, mission.geofence
     lines = [
         f"mission {mission.name} ({mission.source})",
-        f"  vehicle {mission.vehicle.name} ({mission.vehicle_name}), mass {mission.vehicle.mass:g} kg, "
-        f"hover thrust {100 * mission.vehicle.hover_thrust / mission.vehicle.max_collective_thrust:.0f} % of max",
+        f"  vehicle {vehicle.name} ({mission.vehicle_name}), mass {vehicle.mass:g} kg, "
+        f"hover thrust {100 * vehicle.hover_thrust / vehicle.max_collective_thrust:.0f} % of max",
         f"  controller {mission.controller}, setpoint {mission.setpoint}, {mission.control_rate_hz:g} Hz, "
         f"take-off to {mission.takeoff_altitude:g} m",
+        f"  geofence {fence.radius:g} m about home, {fence.min_altitude:g} to {fence.max_altitude:g} m",
     ]
-    g = mission.vehicle.gravity
-    for name, start, duration in timeline.segments:
-        speed = accel = tilt = 0.0
-        n = max(int(duration * 50), 2)
-        for k in range(n + 1):
-            point = timeline.at(start + duration * k / n)[1]
-            speed = max(speed, math.hypot(*point.velocity))
-            ax, ay, az = point.acceleration
-            accel = max(accel, math.hypot(ax, ay, az))
-            tilt = max(tilt, math.atan2(math.hypot(ax, ay), az + g))
+    for piece in planned:
+        if piece.duration <= 0.0:
+            continue
+        b = piece.bounds
+        thrust = 100 * vehicle.mass * b.specific_thrust / vehicle.max_collective_thrust
         lines.append(
-            f"  {start:7.2f} s  {name:<20s} {duration:6.2f} s  peak {speed:4.2f} m/s  "
-            f"{accel:4.2f} m/s^2  tilt {math.degrees(tilt):4.1f} deg"
+            f"  {piece.start:7.2f} s  {piece.name:<20s} {piece.duration:6.2f} s  peak {b.speed:4.2f} m/s  "
+            f"{b.acceleration:4.2f} m/s^2  tilt {math.degrees(b.tilt):4.1f} deg  thrust {thrust:3.0f} %"
         )
-    lines.append(f"  total {timeline.duration:.2f} s")
+    total = sum(p.duration for p in planned)
+    reach = max(p.bounds.radius for p in planned)
+    top = max(p.bounds.high[2] for p in planned)
+    lines.append(f"  total {total:.2f} s, up to {reach:.2f} m from home and {top:.2f} m high")
     return lines

@@ -35,13 +35,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 
+def one_line(message: str) -> str:
+    """A message of several lines (a law's gain errors list one per line) as one line."""
+    return "; ".join(part.strip() for part in message.splitlines() if part.strip())
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except InputError as error:
-        print(f"quad-offboard {args.command}: error: {error}", file=sys.stderr)
+        print(f"quad-offboard {args.command}: error: {one_line(str(error))}", file=sys.stderr)
         return InputError.exit_code
     except FlightAborted as error:
         print(f"quad-offboard {args.command}: aborted: {error}", file=sys.stderr)

@@ -48,8 +48,10 @@ def register(subparsers) -> None:
 
 # ---------------------------------------------------------------------------- input
 def prepare(args):
-    """Everything that can be wrong with the input, checked before any socket is opened."""
-    from missions import load_mission
+    """Everything that can be wrong with the input, checked before any socket is opened: the
+    files, the arguments, the gains, and the whole timeline (built from home, yaw 0: the flight
+    rebuilds it about the position at arming, and positions are relative to it)."""
+    from missions import check_mission, load_mission
     from offboard.control import make_controller
     from offboard.link.url import parse_url
     from offboard.model.params import load_params
@@ -71,6 +73,7 @@ def prepare(args):
         raise InputError("--speed applies to the embedded mock vehicle only; not with --connect")
     mqtt = parse_mqtt_url(args.mqtt) if args.mqtt else None
     controller = make_controller(mission.controller, mission.vehicle, mission.gains or None)
+    check_mission(mission)
     log_dir = Path(args.log_dir) if args.log_dir else Path("logs") / f"{mission.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     return mission, controller, address, mqtt, log_dir
 
