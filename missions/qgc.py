@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 
 from offboard.errors import InputError
+from offboard.input_file import quote
 from offboard.model.frames import yaw_ned_to_enu
 
 NAV_WAYPOINT, NAV_LOITER_TIME, NAV_RTL, NAV_LAND, NAV_TAKEOFF = 16, 19, 20, 21, 22
@@ -45,12 +46,32 @@ def geodetic_to_local_enu(lat_deg: float, lon_deg: float, lat0_deg: float, lon0_
     return east, north
 
 
-def _number(value, where: str, origin: str) -> float | None:
+# Beyond this a plan's numbers are nonsense for a multicopter plan (latitudes and longitudes are
+# checked against their own ranges; the mission schema then bounds the converted values).
+MAX_PLAN_NUMBER = 1.0e7
+
+
+def _number(value, where: str, origin: str, bounded: bool = True) -> float | None:
+    """A plan's number, None for null or NaN (QGC's "not set"); anything else refused by name.
+    ``bounded=False`` (items that are ignored) lets any size of number pass, unconverted."""
     if value is None:
         return None
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(f"{origin}: {where}: expected a number, got {value!r}")
-    return None if math.isnan(value) else float(value)
+        raise InputError(f"{origin}: {where}: expected a number, got {quote(value)}")
+    if isinstance(value, float) and math.isnan(value):
+        return None
+    if not bounded:
+        return value
+    if not abs(value) <= MAX_PLAN_NUMBER:
+        raise InputError(f"{origin}: {where}: {quote(value)} is out of range (|value| <= {MAX_PLAN_NUMBER:g})")
+    return float(value)
+
+
+def _coordinates(lat: float | None, lon: float | None, where: str, origin: str) -> None:
+    if lat is not None and not -90.0 <= lat <= 90.0:
+        raise InputError(f"{origin}: {where}: latitude {lat:g} is outside [-90, 90] deg")
+    if lon is not None and not -180.0 <= lon <= 180.0:
+        raise InputError(f"{origin}: {where}: longitude {lon:g} is outside [-180, 180] deg")
 
 
 def plan_to_mapping(plan: object, origin: str) -> dict:
@@ -70,11 +91,15 @@ def plan_to_mapping(plan: object, origin: str) -> dict:
         if not isinstance(item, dict):
             raise InputError(f"{origin}: {where}: expected a mission item mapping")
         if item.get("type") != "SimpleItem":
-            raise InputError(f"{origin}: {where}: item type {item.get('type')!r} is not supported (only SimpleItem)")
+            raise InputError(f"{origin}: {where}: item type {quote(item.get('type'))} is not supported (only SimpleItem)")
         command, frame, params = item.get("command"), item.get("frame", 3), item.get("params")
-        if not isinstance(command, int) or not isinstance(params, list) or len(params) != 7:
+        if isinstance(command, bool) or not isinstance(command, int) or not isinstance(params, list) or len(params) != 7:
             raise InputError(f"{origin}: {where}: expected an integer command and 7 params")
-        parsed.append((where, command, frame, [_number(p, f"{where}.params", origin) for p in params]))
+        used = command < FIRST_DO_COMMAND or command == DO_CHANGE_SPEED
+        values = [_number(p, f"{where}.params[{k}]", origin, bounded=used) for k, p in enumerate(params)]
+        if used:
+            _coordinates(values[4], values[5], f"{where}.params[4:6]", origin)
+        parsed.append((where, command, frame, values))
 
     if isinstance(home, list) and len(home) >= 3:
         lat0, lon0, alt0 = (_number(v, "mission.plannedHomePosition", origin) for v in home[:3])
@@ -85,6 +110,7 @@ def plan_to_mapping(plan: object, origin: str) -> dict:
         lat0, lon0, alt0 = with_coordinates[0][4], with_coordinates[0][5], 0.0
     if lat0 is None or lon0 is None:
         raise InputError(f"{origin}: mission.plannedHomePosition: expected latitude and longitude")
+    _coordinates(lat0, lon0, "mission.plannedHomePosition", origin)
     alt0 = alt0 or 0.0
 
     takeoff_altitude, points, yaws, dwell = None, [], [], 0.0
@@ -96,10 +122,10 @@ def plan_to_mapping(plan: object, origin: str) -> dict:
         if command in (NAV_LAND, NAV_RTL):
             continue
         if command not in (NAV_WAYPOINT, NAV_LOITER_TIME, NAV_TAKEOFF):
-            raise InputError(f"{origin}: {where}: MAV_CMD {command} is not supported "
+            raise InputError(f"{origin}: {where}: MAV_CMD {quote(command)} is not supported "
                              "(takeoff 22, waypoint 16, loiter-time 19, land 21, RTL 20, DO_* ignored)")
         if frame not in RELATIVE_FRAMES + ABSOLUTE_FRAMES:
-            raise InputError(f"{origin}: {where}: frame {frame} is not supported (global: 0, 3, 5, 6, 10)")
+            raise InputError(f"{origin}: {where}: frame {quote(frame)} is not supported (global: 0, 3, 5, 6, 10)")
         altitude = params[6]
         if altitude is None:
             raise InputError(f"{origin}: {where}.params[6]: expected an altitude")
@@ -112,7 +138,7 @@ def plan_to_mapping(plan: object, origin: str) -> dict:
         east, north = geodetic_to_local_enu(params[4], params[5], lat0, lon0)
         points.append([east, north, up])
         # QGC heading: degrees from north, clockwise (NED yaw); NaN/None keeps the heading
-        yaws.append(None if params[3] is None else yaw_ned_to_enu(math.radians(params[3])))
+        yaws.append(None if params[3] is None else math.remainder(yaw_ned_to_enu(math.radians(params[3])), math.tau))
         dwell = max(dwell, params[0] or 0.0)
     if not points:
         raise InputError(f"{origin}: the plan has no waypoints (MAV_CMD_NAV_WAYPOINT items)")
