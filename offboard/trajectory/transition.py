@@ -70,13 +70,13 @@ class Transition:
                                  self.duration, gravity)
 
     def peaks(self, samples: int = 200) -> tuple[float, float]:
-        """Peak speed [m/s] and peak acceleration [m/s^2] along the transition."""
-        speed = acceleration = 0.0
-        for k in range(samples + 1):
-            point = self.at(self.duration * k / samples)
-            speed = max(speed, math.hypot(*point.velocity))
-            acceleration = max(acceleration, math.hypot(*point.acceleration))
-        return speed, acceleration
+        """Peak speed [m/s] and peak acceleration [m/s^2] at ``samples + 1`` evenly spaced times
+        (what ``at`` gives there, all evaluated in one product with the same matrix)."""
+        s = np.arange(samples + 1) / samples
+        rows = self._matrix[3:9].dot(np.power(s[:, None], self._powers).T)  # velocity, acceleration
+        speed = np.sqrt(np.sum(rows[0:3] ** 2, axis=0))
+        acceleration = np.sqrt(np.sum(rows[3:6] ** 2, axis=0))
+        return float(speed.max()), float(acceleration.max())
 
 
 def needs_transition(previous_end: ReferencePoint, start: ReferencePoint, tolerance: float = 1e-6) -> bool:
