@@ -44,6 +44,12 @@ def quote(value: object, limit: int = QUOTE_LENGTH) -> str:
     return text
 
 
+def shorten(text: str, limit: int = 240) -> str:
+    """``text`` cut to ``limit`` characters, on one line."""
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def key_text(key: object) -> str:
     """A key as it appears in a key path: plain identifiers as they are, anything else quoted."""
     if isinstance(key, str) and (_PLAIN_KEY.match(key) or key in ("...", "(key)")):

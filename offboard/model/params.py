@@ -19,7 +19,7 @@ from typing import Annotated, Literal, Union
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from offboard.errors import InputError
-from offboard.input_file import is_file, join_key_path, load_yaml, quote
+from offboard.input_file import is_file, join_key_path, load_yaml, quote, shorten
 
 PRESET_DIR = Path(__file__).with_name("presets")
 STANDARD_GRAVITY = 9.80665  # m/s^2, the value PX4 uses (CONSTANTS_ONE_G)
@@ -166,10 +166,14 @@ def format_errors(origin: str, error: ValidationError, key_path=None, limit: int
     for item in items[:limit]:
         where = key_path(tuple(item["loc"]))
         message = item["msg"]
+        context = item.get("ctx") or {}
         if item["type"] == "extra_forbidden":
             message = "unknown key"
+        elif item["type"] == "union_tag_invalid":  # pydantic's own message quotes the whole tag
+            message = (f"Input tag {quote(context.get('tag'))} found using {context.get('discriminator')} "
+                       f"does not match any of the expected tags: {context.get('expected_tags')}")
         elif item["type"] != "missing" and "input" in item and not isinstance(item["input"], dict):
-            message += f" (got {quote(item['input'])})"
+            message = f"{shorten(message)} (got {quote(item['input'])})"
         parts.append(f"{where}: {message}")
     more = f" (and {len(items) - limit} more)" if len(items) > limit else ""
     return f"{origin}: " + "; ".join(parts) + more
