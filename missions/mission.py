@@ -19,7 +19,7 @@ from missions.schema import (
     CircleSegment, Figure8Segment, Geofence, HoverSegment, Land, Limits, Segment, StepSegment, WaypointsSegment,
 )
 from offboard.errors import InputError
-from offboard.input_file import quote
+from offboard.input_file import quote, shorten
 from offboard.model.params import VehicleParams
 from offboard.trajectory import (
     Chain, Circle, Figure8, Hover, Move, ReferencePoint, Step, Timeline, Waypoints,
@@ -38,7 +38,7 @@ THRUST_MARGIN = 0.8
 TILT_MARGIN = 0.8
 MAX_FLIGHT_TIME = 7200.0  # [s] take-off to touchdown
 GEOFENCE_TOLERANCE = 1.0e-6  # [m]
-# A descent shorter than this is no descent: the landing's final hold is already on the ground.
+# A height change shorter than this is none: the landing's final hold is already there.
 MIN_DESCENT = 1.0e-6  # [m]
 # What building a reference from bad numbers raises (ZeroDivisionError, OverflowError and numpy's
 # LinAlgError included); the timeline turns each into an InputError naming the segment.
@@ -183,7 +183,7 @@ class _Builder:
 
 def _cannot_build(source: str, key: str, error: Exception) -> InputError:
     return InputError(f"{source}: {key}: no reference can be built from these values "
-                      f"({type(error).__name__}: {quote(str(error), 160)[1:-1]})")
+                      f"({type(error).__name__}: {shorten(str(error), 160)})")
 
 
 def build_pieces(mission: Mission, start_position: Vec3, start_yaw: float) -> tuple[list[tuple[str, Any]], list[str]]:
@@ -200,7 +200,8 @@ def build_pieces(mission: Mission, start_position: Vec3, start_yaw: float) -> tu
         for index, segment in enumerate(mission.segments):
             builder.key = segment_key(index, segment)
             end = builder.add(segment, end)
-        # land: come to rest if still moving, descend to the start altitude, settle on the ground
+        # land: come to rest if still moving, descend to the start altitude (or climb to it, from
+        # below a take-off point on a rise: the geofence's min_altitude allows that), settle there
         builder.key = LAND_KEY
         land_pieces = []
         if not _is_at_rest(end):
@@ -209,7 +210,7 @@ def build_pieces(mission: Mission, start_position: Vec3, start_yaw: float) -> tu
             end = stop.at(stop.duration)
         x, y, z = end.position
         height = z - start_position[2]
-        if height > MIN_DESCENT:
+        if abs(height) > MIN_DESCENT:
             descent = rest_to_rest_duration(height, mission.land.speed, limits.max_acceleration, "min_snap")
             land_pieces.append(Move(end.position, (x, y, start_position[2]), descent, end.yaw, end.yaw))
         land_pieces.append(Hover((x, y, start_position[2]), end.yaw, mission.land.settle))
@@ -254,14 +255,15 @@ def _check_piece(mission: Mission, key: str, reference, bounds: Bounds) -> None:
     allowed = THRUST_MARGIN * vehicle.max_collective_thrust
     if needed > allowed:
         raise InputError(
-            f"{source}: {key}: needs {needed:.2f} N of collective thrust at its peak (vehicle mass "
-            f"{vehicle.mass:g} kg x {bounds.specific_thrust:.2f} m/s^2), {needed - allowed:.2f} N more than "
-            f"{100 * THRUST_MARGIN:.0f} % of the vehicle's {vehicle.max_collective_thrust:.2f} N")
+            f"{source}: {key}: needs {needed:.2f} N of collective thrust at its peak (mass {vehicle.mass:g} kg "
+            f"x {bounds.specific_thrust:.2f} m/s^2), {needed - allowed:.2f} N more than {100 * THRUST_MARGIN:.0f} % "
+            f"of the {vehicle.max_collective_thrust:.2f} N of vehicle {mission.vehicle_name}")
     allowed_tilt = TILT_MARGIN * mission.limits.max_tilt
     if bounds.tilt > allowed_tilt:
         raise InputError(
             f"{source}: {key}: tilts the thrust {math.degrees(bounds.tilt):.1f} deg at its peak "
-            f"({bounds.acceleration:.2f} m/s^2), {math.degrees(bounds.tilt - allowed_tilt):.1f} deg more than "
+            f"({bounds.acceleration:.2f} m/s^2 against gravity {vehicle.gravity:g} m/s^2), "
+            f"{math.degrees(bounds.tilt - allowed_tilt):.1f} deg more than "
             f"{100 * TILT_MARGIN:.0f} % of limits.max_tilt ({math.degrees(mission.limits.max_tilt):.1f} deg)")
 
 
