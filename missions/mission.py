@@ -121,6 +121,10 @@ class _Builder:
         Returns the state the segment starts from.
         """
         limits = self.limits
+        if _is_at_rest(end):
+            # A rest-to-rest move ends with a snap jump (see _is_at_rest); a lead-in that matched
+            # it would carry snap x T^4 into its polynomial, kilometres of excursion on a long one.
+            end = _rest(end.position, end.yaw)
         if start is None:
             if _is_at_rest(end) and (yaw is None or abs(yaw - end.yaw) < 1e-9):
                 return _rest(end.position, end.yaw)
