@@ -213,4 +213,4 @@ def load_json(path: Path) -> object:
     except RecursionError:
         raise InputError(f"{path}: not valid JSON: nested too deeply") from None
     except ValueError as error:  # an integer of thousands of digits, Infinity
-        raise InputError(f"{path}: not valid JSON: {quote(str(error), 80)}") from None
+        raise InputError(f"{path}: not valid JSON: {shorten(str(error), 120)}") from None
