@@ -215,7 +215,8 @@ def test_describe_reports_the_analytic_peaks_of_the_bundled_figure8():
 def test_a_lead_in_after_a_move_stays_between_its_ends(tmp_path):
     # the take-off (a min-snap move) ends with a snap jump; a long lead-in that matched it used to
     # swing 124 km below the ground on its way to a hover 105 m away
-    mission = load_mission(_write(tmp_path, "segments:\n  - {type: hover, duration: 1, position: [105, 0, 2]}\n"))
+    mission = load_mission(_write(tmp_path, "geofence: {radius: 110}\n"
+                                            "segments:\n  - {type: hover, duration: 1, position: [105, 0, 2]}\n"))
     (lead_in,) = [p for p in check_mission(mission) if p.name == "hover_lead_in"]
     assert lead_in.bounds.low == pytest.approx((0.0, 0.0, 2.0), abs=1e-6)
     assert lead_in.bounds.high == pytest.approx((105.0, 0.0, 2.0), abs=1e-6)
