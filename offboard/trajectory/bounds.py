@@ -21,9 +21,12 @@ from numpy.polynomial import polynomial as P
 
 from offboard.trajectory.base import Vector3
 
-# A fixed grid besides the critical points: a root that the companion-matrix solve misplaces
-# (ill-conditioned high-degree polynomials) can cost no more than the grid's resolution.
-_GRID = np.linspace(0.0, 1.0, 33)
+# Extremes are sought on this grid and at the sign changes of the derivative between its points,
+# located by bisection. (Roots of the derivative from a companion matrix are unreliable here: a
+# long lead-in's polynomial has coefficients of 1e12 in the monomial basis.) At a stationary
+# point a location error d costs ~ f'' d^2 / 2, so 16 halvings of a 1/256 bracket are plenty.
+_GRID = np.linspace(0.0, 1.0, 257)
+_BISECTIONS = 16
 
 
 @dataclass(frozen=True)
@@ -74,67 +77,92 @@ def tilt_and_thrust(horizontal: float, vertical: float, gravity: float) -> tuple
     return math.atan2(horizontal, vertical + gravity), math.hypot(horizontal, vertical + gravity)
 
 
-def _roots_in_unit_interval(c: np.ndarray) -> np.ndarray:
-    c = np.trim_zeros(np.asarray(c, dtype=float), "b")
-    if len(c) < 2:
-        return np.empty(0)
-    roots = P.polyroots(c)
-    real = roots.real[np.abs(roots.imag) <= 1e-7 * (1.0 + np.abs(roots.real))]
-    return np.clip(real[(real >= -1e-9) & (real <= 1.0 + 1e-9)], 0.0, 1.0)
+def _sign_changes(g) -> np.ndarray:
+    """Points of [0, 1] where the vectorised function ``g`` changes sign between grid points."""
+    values = g(_GRID)
+    i = np.nonzero(np.signbit(values[:-1]) != np.signbit(values[1:]))[0]
+    low, high, low_sign = _GRID[i], _GRID[i + 1], np.signbit(values[i])
+    for _ in range(_BISECTIONS):
+        middle = 0.5 * (low + high)
+        same = np.signbit(g(middle)) == low_sign
+        low, high = np.where(same, middle, low), np.where(same, high, middle)
+    return 0.5 * (low + high)
 
 
-def _candidates(c: np.ndarray) -> np.ndarray:
-    """Points of [0, 1] where the polynomial ``c`` may take its extremes."""
-    return np.concatenate([_GRID, _roots_in_unit_interval(P.polyder(c))])
+def _candidates(slope) -> np.ndarray:
+    """The grid and the points where a function whose derivative is ``slope`` may peak."""
+    return np.concatenate([_GRID, _sign_changes(slope)])
+
+
+class _Polynomials:
+    """Polynomials in s evaluated together: one matrix product per set of points."""
+
+    def __init__(self, polys):
+        polys = [np.atleast_1d(np.asarray(c, dtype=float)) for c in polys]
+        width = max(len(c) for c in polys)
+        self.matrix = np.zeros((len(polys), width))
+        for row, c in enumerate(polys):
+            self.matrix[row, : len(c)] = c
+        self.powers = np.arange(width)
+
+    def __call__(self, s: np.ndarray) -> np.ndarray:
+        return self.matrix.dot(np.power(np.asarray(s)[None, :], self.powers[:, None]))
 
 
 def polynomial_range(c) -> tuple[float, float]:
     """Smallest and largest value of the polynomial ``c`` (ascending coefficients) on [0, 1]."""
-    c = np.asarray(c, dtype=float)
-    values = P.polyval(_candidates(c), c)
+    c = np.atleast_1d(np.asarray(c, dtype=float))
+    both = _Polynomials([c, P.polyder(c)])
+    values = both(_candidates(lambda s: both(s)[1]))[0]
     return float(values.min()), float(values.max())
 
 
-def _largest(c: np.ndarray) -> float:
-    return float(P.polyval(_candidates(c), c).max())
+def _largest_norm(polys) -> float:
+    """max over [0, 1] of the norm of the vector of polynomials ``polys``."""
+    k = len(polys)
+    both = _Polynomials([*polys, *(P.polyder(np.atleast_1d(c)) for c in polys)])
+
+    def slope(s):  # half the derivative of the squared norm
+        v = both(s)
+        return np.sum(v[:k] * v[k:], axis=0)
+
+    v = both(_candidates(slope))[:k]
+    return math.sqrt(max(float(np.sum(v * v, axis=0).max()), 0.0))
 
 
 def polynomial_bounds(position: Sequence[Sequence[float]], yaw: Sequence[float], duration: float,
                       gravity: float) -> Bounds:
     """Bounds of a piece whose x, y, z and yaw are polynomials in the normalised time
     ``s = t / duration`` on [0, 1] (ascending coefficients in s)."""
-    axes = [np.asarray(c, dtype=float) for c in position]
+    axes = [np.atleast_1d(np.asarray(c, dtype=float)) for c in position]
     T = float(duration)
 
     def derivative(c, m):
         return P.polyder(c, m) / T**m if len(c) > m else np.zeros(1)
 
-    def norm_squared(polys):
-        total = np.zeros(1)
-        for c in polys:
-            total = P.polyadd(total, P.polymul(c, c))
-        return total
-
     ranges = [polynomial_range(c) for c in axes]
     velocity = [derivative(c, 1) for c in axes]
     acceleration = [derivative(c, 2) for c in axes]
     jerk = [derivative(c, 3) for c in axes]
-    horizontal = norm_squared(acceleration[:2])  # N(s) = ax^2 + ay^2
+    ax, ay = acceleration[0], acceleration[1]
     lift = P.polyadd(acceleration[2], [gravity])  # D(s) = az + g
-    # tan^2(tilt) = N / D^2 is stationary where N' D - 2 N D' = 0
-    stationary = P.polysub(P.polymul(P.polyder(horizontal), lift), 2.0 * P.polymul(horizontal, P.polyder(lift)))
-    s = np.concatenate([_GRID, _roots_in_unit_interval(stationary)])
-    tilt = float(np.max(np.arctan2(np.sqrt(np.maximum(P.polyval(s, horizontal), 0.0)), P.polyval(s, lift))))
-    thrust_squared = P.polyadd(horizontal, P.polymul(lift, lift))
-    yaw_low, yaw_high = polynomial_range(derivative(np.asarray(yaw, dtype=float), 1))
+    thrust = _Polynomials([ax, ay, lift, P.polyder(ax), P.polyder(ay), P.polyder(lift)])
+
+    def tilt_stationary(s):  # tan^2(tilt) = N / D^2, N = ax^2 + ay^2, is stationary where N' D = 2 N D'
+        x, y, d, x1, y1, d1 = thrust(s)
+        return (x * x1 + y * y1) * d - (x * x + y * y) * d1
+
+    x, y, d = thrust(_candidates(tilt_stationary))[:3]
+    tilt = float(np.max(np.arctan2(np.hypot(x, y), d)))
+    yaw_low, yaw_high = polynomial_range(derivative(np.atleast_1d(np.asarray(yaw, dtype=float)), 1))
     return Bounds(
         low=tuple(r[0] for r in ranges),
         high=tuple(r[1] for r in ranges),
-        radius=math.sqrt(max(_largest(norm_squared(axes[:2])), 0.0)),
-        speed=math.sqrt(max(_largest(norm_squared(velocity)), 0.0)),
-        acceleration=math.sqrt(max(_largest(norm_squared(acceleration)), 0.0)),
-        jerk=math.sqrt(max(_largest(norm_squared(jerk)), 0.0)),
+        radius=_largest_norm(axes[:2]),
+        speed=_largest_norm(velocity),
+        acceleration=_largest_norm(acceleration),
+        jerk=_largest_norm(jerk),
         yaw_rate=max(abs(yaw_low), abs(yaw_high)),
         tilt=tilt,
-        specific_thrust=math.sqrt(max(_largest(thrust_squared), 0.0)),
+        specific_thrust=_largest_norm([ax, ay, lift]),
     )
