@@ -321,7 +321,7 @@ def run_mutant(source: Source, path: tuple, mutation: tuple, directory: Path,
 
 # ---------------------------------------------------------------------------- the tool
 def main(argv: list[str] | None = None) -> int:
-    from hypothesis import HealthCheck, given, settings
+    from hypothesis import HealthCheck, given, seed, settings
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--mutations", type=int, default=1000, help="how many mutants (default 1000)")
@@ -352,12 +352,7 @@ def main(argv: list[str] | None = None) -> int:
             if outcome.status not in ("loaded", "refused"):
                 failures.append((f"{source.kind} {source.name}", describe_mutation(path, mutation), outcome.detail))
 
-        import random
-
-        random.seed(args.seed)
-        from hypothesis import seed as hypothesis_seed
-
-        hypothesis_seed(args.seed)(one)()
+        seed(args.seed)(one)()
 
     total = sum(counts.values())
     durations.sort()
