@@ -87,7 +87,7 @@ def _vehicle(tmp_path, **changes) -> str:
     [
         ({"thrust.omega_max": 1e308}, "v.yaml: thrust.quadratic.omega_max: Input should be less than or equal to 20000"),
         ({"thrust.omega_min": 2000.0}, "v.yaml: thrust.quadratic: Value error, omega_min 2000 rad/s must be below"),
-        ({"rotors_at_origin": True}, "v.yaml: rotors: the rotor positions and spins cannot produce thrust, roll"),
+        ({"rotors_at_origin": True}, "v.yaml: rotors: the rotor positions and spins (with moment_constant) cannot produce"),
         ({"mass": math.inf}, "v.yaml: mass: Input should be a finite number"),
         ({"motor_tau_up": 1e-9}, "v.yaml: motor_tau_up: Input should be greater than or equal to 0.001"),
         ({"moment_constant": 1e-7}, "v.yaml: rotors: the rotor layout is nearly singular"),

@@ -189,8 +189,9 @@ def check_rotor_layout(params: VehicleParams, origin: str) -> None:
     try:
         mixer = mixer_for(params)
     except ValueError:
-        raise InputError(f"{origin}: rotors: the rotor positions and spins cannot produce thrust, roll, "
-                         "pitch and yaw torque independently (effectiveness matrix of rank < 4)") from None
+        raise InputError(f"{origin}: rotors: the rotor positions and spins (with moment_constant) cannot "
+                         "produce thrust, roll, pitch and yaw torque independently (effectiveness matrix "
+                         "of rank < 4)") from None
     condition = float(np.linalg.cond(mixer.effectiveness))
     if not condition <= MAX_EFFECTIVENESS_CONDITION:
         raise InputError(f"{origin}: rotors: the rotor layout is nearly singular (effectiveness condition "
