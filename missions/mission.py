@@ -266,7 +266,8 @@ def _check_piece(mission: Mission, key: str, reference, bounds: Bounds) -> None:
     if bounds.tilt > allowed_tilt:
         raise InputError(
             f"{source}: {key}: tilts the thrust {math.degrees(bounds.tilt):.1f} deg at its peak "
-            f"({bounds.acceleration:.2f} m/s^2 against gravity {vehicle.gravity:g} m/s^2), "
+            f"({bounds.acceleration:.2f} m/s^2 against the gravity {vehicle.gravity:g} m/s^2 of vehicle "
+            f"{mission.vehicle_name}), "
             f"{math.degrees(bounds.tilt - allowed_tilt):.1f} deg more than "
             f"{100 * TILT_MARGIN:.0f} % of limits.max_tilt ({math.degrees(mission.limits.max_tilt):.1f} deg)")
 

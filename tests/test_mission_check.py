@@ -133,7 +133,7 @@ def test_tilt_beyond_the_missions_limit_is_refused_and_the_limit_is_the_missions
     err = _refused(capsys, tmp_path, tight)
     # the figure-8 itself is named, not the lead-in that enters it: 15.0 deg > 0.8 x 17.2 deg
     assert re.search(r"segments\[1\] \(figure8\): tilts the thrust 15.0 deg at its peak \(2.62 m/s\^2 against "
-                     r"gravity 9.80665 m/s\^2\), 1.2 deg more than 80 % of limits.max_tilt \(17.2 deg\)", err), err
+                     r"the gravity 9.80665 m/s\^2 of vehicle x500\), 1.2 deg more than 80 % of limits.max_tilt \(17.2 deg\)", err), err
     assert main(["check", str(_write(tmp_path, body + "limits: {max_tilt: 0.4}\n", "loose.yaml"))]) == 0
 
 
