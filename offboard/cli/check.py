@@ -1,4 +1,6 @@
-"""``quad-offboard check MISSION``: validate a mission and print what it will fly (exit 2 if bad)."""
+"""``quad-offboard check MISSION``: validate a mission (its file, every number, the gains and the
+whole timeline against the vehicle: ``missions.check_mission``) and print what it will fly and
+the peaks each segment asks for (exit 2 if bad, with the same verdict ``fly`` gives)."""
 
 from __future__ import annotations
 
