@@ -6,7 +6,7 @@ a socket (``offboard.cli.fly.prepare``).
 
 Every mutant must either load (``check`` exits 0 and ``fly`` prepares it) or be refused with
 exit 2 and one line naming the file and the key (or the timeline piece) that is wrong, by
-``check`` and ``fly`` alike, before anything is armed. Prints the counts: loaded, refused,
+``check`` and by ``fly``'s input stage with the same message, before anything is armed. Prints the counts: loaded, refused,
 tracebacks, hangs (a mutant that takes longer than ``--timeout`` seconds), and mutants that
 were refused with a message that is not one line naming the key.
 
@@ -307,9 +307,19 @@ def run_mutant(source: Source, path: tuple, mutation: tuple, directory: Path,
             problem = message_problem(err, "check", mutated, path)
             if problem:
                 return Outcome("bad-message", problem)
-            fly_code, fly_err = _run_cli(["fly", str(mission_path), "--log-dir", str(log_dir)])
-            if fly_code != 2 or log_dir.exists():
-                return Outcome("inconsistent", f"check refused, fly exited {fly_code}: {fly_err[:300]}")
+            # fly's own input stage only: were it to accept, main() would go on and fly
+            from offboard.cli import one_line
+            from offboard.errors import InputError
+
+            try:
+                _prepare_fly(mission_path, log_dir)
+            except InputError as error:
+                if one_line(str(error)) != err.strip().removeprefix(_CLI_ERROR.format(command="check")):
+                    return Outcome("inconsistent", f"check and fly refused differently: {error}")
+            else:
+                return Outcome("inconsistent", "check refused, fly's prepare accepted")
+            if log_dir.exists():
+                return Outcome("inconsistent", "fly's prepare wrote the log directory")
             return Outcome("refused", err.strip())
     except _Hang:
         return Outcome("hang", f"longer than {timeout} s")
