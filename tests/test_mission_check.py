@@ -60,6 +60,7 @@ def _refused(capsys, tmp_path, path, command: str = "check") -> str:
         ("segments:\n  - {type: circle, center: [0, 0, 2], radius: 1, period: 6, laps: 1e3}\n",
          "segments[0] (circle): Value error, period x laps = 6000 s, longer than 3600 s"),
         ("gains: {z: {k1: .nan}}\n" + HOVER, "gains: Value error, z.k1: expected a finite number"),
+        ("gains: {nope: 1}\n" + HOVER, "gains: controller 'backstepping': invalid gains; gain 'nope': unknown gain"),
         ("name: ../../etc\n" + HOVER, "name: String should match pattern"),
     ],
 )

@@ -72,7 +72,12 @@ def prepare(args):
     if address is not None and args.speed != 1.0:
         raise InputError("--speed applies to the embedded mock vehicle only; not with --connect")
     mqtt = parse_mqtt_url(args.mqtt) if args.mqtt else None
-    controller = make_controller(mission.controller, mission.vehicle, mission.gains or None)
+    try:
+        controller = make_controller(mission.controller, mission.vehicle, mission.gains or None)
+    except InputError as error:
+        if not mission.gains:  # an unknown --controller: its message names it
+            raise
+        raise InputError(f"{mission.source}: gains: {error}") from None
     check_mission(mission)
     log_dir = Path(args.log_dir) if args.log_dir else Path("logs") / f"{mission.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     return mission, controller, address, mqtt, log_dir
