@@ -115,22 +115,20 @@ def make_mission_controller(mission, controller=None):
     """``None``: the mission's controller and gains; a name: that law (the mission's gains if it
     is the mission's law, else defaults); or a ready Controller. Nominal params: the mission's.
 
-    The law's tilt bound is kept :data:`TILT_MARGIN` below the mission's ``max_tilt``."""
+    The law's tilt bound is kept :data:`TILT_MARGIN` below the mission's ``max_tilt``. A bad
+    name or gain raises the law's own InputError."""
     from offboard.control import default_gains, make_controller
 
     if controller is not None and not isinstance(controller, str):
         return controller
     name = controller or mission.controller
     gains = dict(mission.gains or {}) if name == mission.controller else {}
-    try:
-        key = _TILT_GAINS.get(name, "max_tilt")
-        law_tilt = gains.get(key, default_gains(name, mission.vehicle)[key])
-        ceiling = mission.limits.max_tilt - TILT_MARGIN
-        if isinstance(law_tilt, (int, float)) and ceiling > 0.0 and law_tilt > ceiling:
-            gains[key] = ceiling
-        return make_controller(name, mission.vehicle, gains or None)
-    except InputError as error:
-        raise InputError(f"{mission.source}: controller {name} / gains: {error}") from None
+    key = _TILT_GAINS.get(name, "max_tilt")
+    law_tilt = gains.get(key, default_gains(name, mission.vehicle)[key])
+    ceiling = mission.limits.max_tilt - TILT_MARGIN
+    if isinstance(law_tilt, (int, float)) and ceiling > 0.0 and law_tilt > ceiling:
+        gains[key] = ceiling
+    return make_controller(name, mission.vehicle, gains or None)
 
 
 def simulate(
@@ -165,7 +163,10 @@ def simulate(
     rate = float(control_rate_hz or mission.control_rate_hz)
     substeps = _substeps(physics_dt, rate)
     control_dt = substeps * physics_dt
-    law = make_mission_controller(mission, controller)
+    try:
+        law = make_mission_controller(mission, controller)
+    except InputError as error:
+        raise InputError(f"{mission.source}: controller / gains: {error}") from None
     law.reset()
     nominal = mission.vehicle
     plant = plant_params or nominal
