@@ -126,13 +126,44 @@ def _rotor_thrust(P, omega):
     return P[_FMAX] * omega / P[_WMAX]
 
 
+@njit(inline="always", **_JIT)
+def _motor_speed_rate(P, omega, u):
+    """omega' of one motor: the first-order lag towards omega_min + u (omega_max - omega_min),
+    ``motor_tau_up`` when speeding up, ``motor_tau_down`` when slowing."""
+    target = P[_WMIN] + u * (P[_WMAX] - P[_WMIN])
+    tau = P[_TAU_UP] if target > omega else P[_TAU_DOWN]
+    return (target - omega) / tau
+
+
+@njit(**_JIT)
+def motor_thrust_step(P, speeds, commands, dt, steps):
+    """Advance the rotor ``speeds`` (in place) by ``steps`` RK4 steps of ``dt`` with the
+    normalised ``commands`` held, the motor model of the simulated vehicle; returns the
+    collective thrust at the end [N]. (A controller's model of its own motors: with the same
+    parameters, commands and steps it reproduces the vehicle's rotor speeds.)"""
+    n = int(P[_N])
+    thrust = 0.0
+    half = 0.5 * dt
+    for i in range(n):
+        u = commands[i]
+        omega = speeds[i]
+        for _ in range(steps):
+            k1 = _motor_speed_rate(P, omega, u)
+            k2 = _motor_speed_rate(P, omega + half * k1, u)
+            k3 = _motor_speed_rate(P, omega + half * k2, u)
+            k4 = _motor_speed_rate(P, omega + dt * k3, u)
+            omega += dt / 6.0 * (k1 + 2.0 * (k2 + k3) + k4)
+        speeds[i] = omega
+        thrust += _rotor_thrust(P, omega)
+    return thrust
+
+
 @njit(**_JIT)
 def _derivative(s, P, u, force, torque, ds):
     """ds = d/dt s for the quaternion/body-rate state s (layout POS, VEL, QUAT, RATES, ROTORS)."""
     n = int(P[_N])
     m = P[_M]
     ixx, iyy, izz = P[_IXX], P[_IYY], P[_IZZ]
-    wmin, wmax = P[_WMIN], P[_WMAX]
     km, jr = P[_KM], P[_JR]
     thrust = 0.0
     tx = 0.0
@@ -142,9 +173,7 @@ def _derivative(s, P, u, force, torque, ds):
     momentum_rate = 0.0
     for i in range(n):
         omega = s[ROTORS + i]
-        target = wmin + u[i] * (wmax - wmin)
-        tau = P[_TAU_UP] if target > omega else P[_TAU_DOWN]
-        omega_dot = (target - omega) / tau
+        omega_dot = _motor_speed_rate(P, omega, u[i])
         ds[ROTORS + i] = omega_dot
         f = _rotor_thrust(P, omega)
         rx = P[_ROTOR0 + 3 * i]
