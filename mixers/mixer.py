@@ -144,6 +144,29 @@ def _commands_and_wrench(effectiveness, model, rotor_thrusts):
     return commands, wrench
 
 
+@njit(cache=True)
+def _feasible_kernel(pinv, effectiveness, model, f_min, f_max, request, commands):
+    """The wrench ``B f`` of the allocation of ``request`` (U1..U4) and whether it is the request
+    (every rotor thrust ``B^+ U`` within the limits, else the prioritised allocation of
+    :func:`_allocate_kernel`); the motor commands of ``f`` go into ``commands``."""
+    n = pinv.shape[0]
+    thrusts = np.empty(n)
+    inside = True
+    for i in range(n):
+        f = pinv[i, 0] * request[0] + pinv[i, 1] * request[1] + pinv[i, 2] * request[2] + pinv[i, 3] * request[3]
+        thrusts[i] = f
+        if not (f_min <= f <= f_max):
+            inside = False
+    if not inside:
+        thrusts = _allocate_kernel(pinv, f_min, f_max, request)
+    motor, wrench = _commands_and_wrench(effectiveness, model, thrusts)
+    for i in range(n):
+        commands[i] = motor[i]
+    if inside:
+        return request[0], request[1], request[2], request[3], True
+    return wrench[0], wrench[1], wrench[2], wrench[3], False
+
+
 class Mixer:
     """Effectiveness and allocation for rotors at ``positions`` (n x 2, FLU [m]) with ``spins``."""
 
@@ -180,9 +203,12 @@ class Mixer:
         # plain-float copies for motor_commands(), the 250 Hz hot path of the sim and the mock
         self._pinv_rows = tuple(tuple(float(v) for v in row) for row in self._pinv)
         self._float_model = tuple(float(v) for v in packed)
+        self._request = np.zeros(4)
+        self.feasible_commands = np.zeros(len(self.spins))
         # Compile the numba kernels now: the first saturated request would otherwise stall a
         # control loop (the mock vehicle, the client) for seconds while they JIT-compile.
         self.allocate(self.thrust_max * self.rotor_count, (0.0, 0.0, 0.0))
+        self.feasible_wrench(self.thrust_max * self.rotor_count, 0.0, 0.0, 0.0)
 
     @property
     def rotor_count(self) -> int:
@@ -241,6 +267,22 @@ class Mixer:
             if abs(want - got) > tolerance:
                 clipped[axis] = want - got
         return Allocation(rotor_thrusts=rotor_thrusts, commands=commands, achieved=achieved, clipped=clipped)
+
+    def feasible_wrench(self, thrust: float, tx: float, ty: float, tz: float) -> tuple[float, float, float, float, bool]:
+        """``(U1, U2, U3, U4, feasible)``: the request when the rotors can give it, else the
+        wrench ``B f`` of its allocation with the priority of the module docstring (roll and
+        pitch first, then the collective thrust, yaw given up first). For control laws that
+        command only what the vehicle can fly; a non-finite request raises ValueError. The
+        normalised motor commands of the answer are left in ``feasible_commands``."""
+        request = self._request
+        request[0] = thrust
+        request[1] = tx
+        request[2] = ty
+        request[3] = tz
+        if not (math.isfinite(thrust) and math.isfinite(tx) and math.isfinite(ty) and math.isfinite(tz)):
+            raise ValueError(f"allocation request is not finite: {(thrust, tx, ty, tz)}")
+        return _feasible_kernel(self._pinv, self._effectiveness, self._model, self.thrust_min, self.thrust_max, request,
+                                self.feasible_commands)
 
     def motor_commands(self, thrust: float, torque: Sequence[float]) -> tuple[tuple[float, ...], tuple[str, ...]]:
         """``allocate`` for control loops: (normalised motor commands, names of the axes given up).
