@@ -12,6 +12,10 @@ radians; ``segment`` is the mission segment's name (``takeoff``, ``figure8``, ``
     motor_1 .. motor_n,                                       normalised motor commands (nan if unknown)
     error,                                                    |position - reference| [m]
     lyapunov, V_<channel> ...                                 Lyapunov total and per channel
+    feasible,                                                 1 if the rotors give the law's request, else 0
+    given_up_thrust, given_up_torque_x .. _z,                 requested - commanded [N, N m]
+    mass_est, drag_est_x .. _z, force_est_x .. _z,            the law's online estimates [kg, N/(m/s), N]
+    E_<name> ...                                              labelled error norms (laws without a V)
     <extra columns>                                           whatever the writer was given
 
 ``summary.json``::
@@ -47,6 +51,8 @@ REFERENCE_COLUMNS = (
 COMMAND_COLUMNS = (
     "thrust", "torque_x", "torque_y", "torque_z", "roll_cmd", "pitch_cmd", "yaw_cmd", "p_cmd", "q_cmd", "r_cmd",
 )
+FEASIBILITY_COLUMNS = ("feasible", "given_up_thrust", "given_up_torque_x", "given_up_torque_y", "given_up_torque_z")
+ESTIMATE_COLUMNS = ("mass_est", "drag_est_x", "drag_est_y", "drag_est_z", "force_est_x", "force_est_y", "force_est_z")
 REQUIRED_COLUMNS = (
     "t", "segment", "x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw", "p", "q", "r",
     "x_ref", "y_ref", "z_ref", "yaw_ref", "thrust",
@@ -57,19 +63,25 @@ NAN = float("nan")
 class LogLayout:
     """Column names and the row builder shared by both writers."""
 
-    def __init__(self, motor_count: int = 4, lyapunov_keys: Iterable[str] = (), extra_columns: Iterable[str] = ()):
+    def __init__(self, motor_count: int = 4, lyapunov_keys: Iterable[str] = (), extra_columns: Iterable[str] = (),
+                 error_keys: Iterable[str] = ()):
         self.motor_count = int(motor_count)
         self.lyapunov_keys = tuple(lyapunov_keys)
+        self.error_keys = tuple(error_keys)
         self.extra_columns = tuple(extra_columns)
         self.numeric_columns = (
             ("t",) + STATE_COLUMNS + REFERENCE_COLUMNS + COMMAND_COLUMNS
             + tuple(f"motor_{i + 1}" for i in range(self.motor_count))
-            + ("error", "lyapunov") + tuple(f"V_{k}" for k in self.lyapunov_keys) + self.extra_columns
+            + ("error", "lyapunov") + tuple(f"V_{k}" for k in self.lyapunov_keys)
+            + FEASIBILITY_COLUMNS + ESTIMATE_COLUMNS + tuple(f"E_{k}" for k in self.error_keys)
+            + self.extra_columns
         )
         self.columns = ("t", "segment") + self.numeric_columns[1:]
         self._nan_motors = (NAN,) * self.motor_count
         self._nan_extra = (NAN,) * len(self.extra_columns)
         self._nan_lyapunov = (NAN,) * len(self.lyapunov_keys)
+        self._nan_errors = (NAN,) * len(self.error_keys)
+        self._nan_command = ((NAN,) * 10, (NAN,) * len(FEASIBILITY_COLUMNS), (NAN,) * len(ESTIMATE_COLUMNS))
         self.row_format = "%.9g,%s," + ",".join(["%.9g"] * (len(self.numeric_columns) - 1)) + "\n"
 
     def row(self, t, state, reference, command=None, motors=None, extra=None) -> tuple[float, ...]:
@@ -79,12 +91,15 @@ class LogLayout:
         ax, ay, az = reference.acceleration
         ex, ey, ez = state.x - px, state.y - py, state.z - pz
         if command is None:
-            command_part = (NAN,) * 10
-            lyapunov = {}
+            command_part, feasibility_part, estimate_part = self._nan_command
+            lyapunov = errors = {}
         else:
             (tx, ty, tz), (rc, pc, yc), (pr, qr, rr) = command.torque, command.attitude, command.body_rates
             command_part = (command.thrust, tx, ty, tz, rc, pc, yc, pr, qr, rr)
+            feasibility_part = (1.0 if command.feasible else 0.0, *command.given_up)
+            estimate_part = (command.mass_estimate, *command.drag_estimate, *command.force_estimate)
             lyapunov = command.lyapunov
+            errors = command.error_norms
         if motors is None:
             motor_part = self._nan_motors
         else:
@@ -98,7 +113,8 @@ class LogLayout:
             px, py, pz, vx, vy, vz, ax, ay, az, reference.yaw, reference.yaw_rate,
             *command_part, *motor_part,
             math.sqrt(ex * ex + ey * ey + ez * ez), sum(lyapunov.values()) if lyapunov else NAN,
-            *lyapunov_part,
+            *lyapunov_part, *feasibility_part, *estimate_part,
+            *map(errors.get, self.error_keys, self._nan_errors),
             *(self._nan_extra if extra is None else [float(v) for v in extra]),
         )
 
@@ -192,8 +208,8 @@ class FlightLog:
     """An in-memory flight log (the simulator's): ``record`` per control step, ``write(dir)``."""
 
     def __init__(self, motor_count: int = 4, lyapunov_keys: Iterable[str] = (), extra_columns: Iterable[str] = (),
-                 meta: dict | None = None):
-        self.layout = LogLayout(motor_count, lyapunov_keys, extra_columns)
+                 meta: dict | None = None, error_keys: Iterable[str] = ()):
+        self.layout = LogLayout(motor_count, lyapunov_keys, extra_columns, error_keys)
         self.meta = dict(meta or {})
         self.rows: list[tuple[float, ...]] = []
         self.segments: list[str] = []
@@ -262,9 +278,10 @@ class FlightLog:
             numeric = [c for c in header if c != "segment"]
             motors = sum(1 for c in numeric if c.startswith("motor_"))
             lyapunov = [c[2:] for c in numeric if c.startswith("V_")]
-            log = cls(motor_count=motors, lyapunov_keys=lyapunov)
+            errors = [c[2:] for c in numeric if c.startswith("E_")]
+            log = cls(motor_count=motors, lyapunov_keys=lyapunov, error_keys=errors)
             known = set(log.layout.numeric_columns)
-            log.layout = LogLayout(motors, lyapunov, [c for c in numeric if c not in known])
+            log.layout = LogLayout(motors, lyapunov, [c for c in numeric if c not in known], errors)
             order = [numeric.index(c) if c in numeric else None for c in log.layout.numeric_columns]
             for fields in reader:
                 if not fields:
@@ -282,8 +299,8 @@ class FlightLog:
 class FlightLogWriter:
     """A flight log written row by row as it flies (the offboard client's).
 
-    ``lyapunov_keys=None`` takes them from the first command recorded (the header is written
-    with the first row). ``flush_every=1`` flushes each row, so a crash loses nothing;
+    ``lyapunov_keys=None`` takes them (and the error-norm keys) from the first command recorded
+    (the header is written with the first row). ``flush_every=1`` flushes each row, so a crash loses nothing;
     ``close()`` (idempotent; also on ``with`` exit and garbage collection) flushes and writes
     ``summary.json``, returning the summary.
     """
@@ -315,7 +332,8 @@ class FlightLogWriter:
             raise ValueError(f"{self.directory / CSV_NAME}: log already closed")
         if self.layout is None:
             keys = tuple(command.lyapunov) if command is not None else ()
-            self.layout = LogLayout(self._motor_count, keys, self._extra)
+            error_keys = tuple(command.error_norms) if command is not None else ()
+            self.layout = LogLayout(self._motor_count, keys, self._extra, error_keys)
             self._write_header()
         row = self.layout.row(t, state, reference, command, motors, extra)
         self._file.write(self.layout.format(segment, row))

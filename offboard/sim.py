@@ -184,7 +184,8 @@ def simulate(
         segment, reference = timeline.at(t)
         command = law.update(t, seen, reference)
         if log is None:
-            log = FlightLog(motor_count=len(plant.rotors), lyapunov_keys=tuple(command.lyapunov))
+            log = FlightLog(motor_count=len(plant.rotors), lyapunov_keys=tuple(command.lyapunov),
+                            error_keys=tuple(command.error_norms))
         try:
             motors, _ = mixer.motor_commands(command.thrust, command.torque)
         except ValueError as error:  # non-finite request

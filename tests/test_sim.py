@@ -94,6 +94,16 @@ def test_steady_wind_as_a_vector_drifts_then_integral_action_holds():
     assert y.max() > 0.001 and abs(y[-1]) < 0.01  # pushed north, then held
 
 
+def test_steady_wind_is_learnt_by_the_force_estimator():
+    """The estimator reports the wind's force (the law's integral action holds against it)."""
+    log = simulate(_short_hover(4.0), wind=(0.0, 4.0, 0.0))
+    hover = log.segment_mask("hover")
+    force = 0.5 * 1.225 * Wind().drag_area * 4.0 * 4.0  # quadratic drag of the air at 4 m/s [N]
+    assert log.column("force_est_y")[hover][-1] == pytest.approx(force, rel=0.1)
+    assert abs(log.column("force_est_x")[hover][-1]) < 0.05 * force
+    assert log.summary()["segments"]["hover"]["position_max_error"] < 0.01
+
+
 def test_sensor_noise_is_seeded():
     noise = SensorNoise()
     a = simulate(_short_hover(1.0), sensor_noise=noise, seed=1)

@@ -19,10 +19,10 @@ to zero", which is not a derivation: its law ``x1'' = x1d'' + k1 e1' + k2 e2`` l
 ``V' = -k1 e1^2 + (1 + lam) e1 e2 - k2 e2^2``, sign-indefinite unless ``(1 + lam)^2 < 4 k1 k2``.
 It is kept selectable (gain ``form: paper``) for comparison; the default is the 2007 form.
 The x, y, z channels produce the desired acceleration, inverted exactly for thrust and tilt
-(section 4.1.3 / NOTES item 7, :func:`common.attitude_from_acceleration`); the roll, pitch and
-yaw channels produce desired Euler accelerations, turned into torques with the corrected
-rigid-body coupling and ``T(gamma)`` (section 4.1.2 / NOTES items 3 and 6,
-:class:`common.TorqueMap`).
+(section 4.1.3 / NOTES item 7, :func:`offboard.model.inversion.attitude_from_acceleration`);
+the roll, pitch and yaw channels produce desired Euler accelerations, turned into torques with
+the corrected rigid-body coupling and ``T(gamma)`` (section 4.1.2 / NOTES items 3 and 6,
+:func:`offboard.model.inversion.decoupled_inputs`).
 """
 
 from __future__ import annotations
@@ -33,6 +33,8 @@ from typing import Literal
 from pydantic import Field
 
 from offboard.control.common import AXES, CascadeLaw, Channel, Gains, slowed_defaults, soft_limit, validate_gains
+
+from offboard.control.estimator import EstimatorGains, make_estimator
 
 NAME = "backstepping"
 
@@ -64,6 +66,7 @@ class BacksteppingGains(Gains):
     pitch: BacksteppingChannelGains = _channel(14.0, 16.0, 4.0, 0.2)
     yaw: BacksteppingChannelGains = _channel(6.0, 8.0, 4.0, 0.05)
     max_tilt: float = Field(math.radians(35.0), gt=0, lt=math.pi / 2, description="tilt bound [rad]")
+    estimator: EstimatorGains = Field(default_factory=EstimatorGains, description="online mass/drag/force estimate")
     form: Literal["bouabdallah", "paper"] = Field(
         "bouabdallah",
         description="bouabdallah: the 2007 law, V' = -k1 e1^2 - k2 e2^2; paper: section 2.1's final "
@@ -137,4 +140,4 @@ class IntegralBackstepping(CascadeLaw):
         self.gains = validate_gains(NAME, BacksteppingGains, gains, vehicle_defaults(params))
         g = self.gains
         channels = {axis: BacksteppingChannel(getattr(g, axis), g.form) for axis in AXES}
-        super().__init__(params, channels, g.max_tilt)
+        super().__init__(params, channels, g.max_tilt, estimator=make_estimator(params, g.estimator))

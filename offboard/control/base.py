@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
 from offboard.model.state import State
+
+NAN = float("nan")
 from offboard.trajectory.base import ReferencePoint
 
 
@@ -20,9 +22,21 @@ class Command:
     torque: tuple[float, float, float] = (0.0, 0.0, 0.0)  # body torques U2, U3, U4, FLU [N m]
     attitude: tuple[float, float, float] = (0.0, 0.0, 0.0)  # target roll, pitch, yaw (ZYX, ENU/FLU) [rad]
     body_rates: tuple[float, float, float] = (0.0, 0.0, 0.0)  # target p, q, r, FLU [rad/s]
-    # Lyapunov function value per channel (e.g. {"z": 1/2 e^2 ..., "roll": ...}), for tests,
-    # logs and the client's stability monitor.
+    # Lyapunov function value per channel (e.g. {"z": 1/2 e^2 ..., "roll": ...}) of a law whose
+    # theory gives one (V' <= 0 without saturation), for tests, logs and the client's monitor.
     lyapunov: dict[str, float] = field(default_factory=dict)
+    # Labelled tracking-error norms of a law without a Lyapunov function (the PX4 baseline).
+    error_norms: dict[str, float] = field(default_factory=dict)
+    # True when the rotors can give thrust and torque as the law asked; else they are the
+    # allocation of the request with PX4's priority and given_up = requested - commanded
+    # (thrust [N], torques [N m]).
+    feasible: bool = True
+    given_up: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    # The law's online estimates (offboard.control.estimator), NaN without one: mass [kg],
+    # linear drag per axis [N/(m/s)], external force ENU [N].
+    mass_estimate: float = NAN
+    drag_estimate: tuple[float, float, float] = (NAN, NAN, NAN)
+    force_estimate: tuple[float, float, float] = (NAN, NAN, NAN)
 
 
 @runtime_checkable

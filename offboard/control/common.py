@@ -1,9 +1,10 @@
-"""Helpers shared by the control laws: gain validation, angle wrapping, the exact inversion of
-the translational dynamics (NOTES.md item 7) and the exact map from desired Euler-angle
-accelerations to body torques (NOTES.md items 3 and 12).
+"""Helpers shared by the control laws: gain validation, the step clock, the channel interface
+and the cascade of section 4 (figure 5) that the three nonlinear laws share.
 
-Everything called from an ``update()`` works on plain floats with :mod:`math`: a control
-step must cost a few microseconds in CPython, and small numpy arrays cost more than that.
+The exact inversions the cascade flies (thrust and tilt, ``T(gamma)``, the torque map with
+its coupling terms, feedback linearization's ``Lambda^-1 (v - b)``) live in
+:mod:`offboard.model.inversion`, compiled; the rotor limits in :mod:`mixers`. What runs here
+per step is plain floats with :mod:`math`: small numpy arrays cost more than a control step.
 
 Frames as in the paper (section 3): inertial ENU (z up), body FLU, ZYX Euler angles,
 ``R_IB = Rz(psi) Ry(theta) Rx(phi)``.
@@ -17,16 +18,22 @@ from typing import TypeVar
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
+import mixers
 from offboard.control.base import Command
 from offboard.errors import InputError
+from offboard.model import inversion
 # T(gamma)^-1 needs no clamp (it has no division): the plain frames function serves the laws
-from offboard.model.frames import euler_rates_to_body_rates as body_rates_from_euler_rates  # noqa: F401
+from offboard.model.frames import euler_rates_to_body_rates as body_rates_from_euler_rates
 from offboard.model.frames import wrap_angle
+from offboard.model.inversion import (  # noqa: F401  (the laws' and tests' names for them)
+    MIN_COS_PITCH,
+    attitude_from_acceleration,
+    clamp,
+    decoupled_inputs,
+    euler_rates,
+    safe_cos,
+)
 
-TWO_PI = 2.0 * math.pi
-# |cos(theta)| never goes below this where we divide by it (NOTES.md item 12): at 87 deg of
-# pitch the Euler-rate transform T(gamma) is still finite and the laws stay bounded.
-MIN_COS_PITCH = 0.05
 
 
 class Gains(BaseModel):
@@ -111,10 +118,6 @@ def _merge(defaults: dict, overrides: dict) -> dict:
     return merged
 
 
-def clamp(value: float, low: float, high: float) -> float:
-    return low if value < low else high if value > high else value
-
-
 def soft_limit(x: float, x_dot: float, x_ddot: float, limit: float) -> tuple[float, float, float]:
     """``y = limit tanh(x / limit)`` and its first two time derivatives.
 
@@ -128,171 +131,22 @@ def soft_limit(x: float, x_dot: float, x_ddot: float, limit: float) -> tuple[flo
     return limit * th, sech2 * x_dot, sech2 * (x_ddot - 2.0 * th * x_dot * x_dot / limit)
 
 
-def safe_cos(c: float) -> float:
-    """``c`` (a cosine we divide by) kept away from zero, keeping its sign."""
-    if -MIN_COS_PITCH < c < MIN_COS_PITCH:
-        return MIN_COS_PITCH if c >= 0.0 else -MIN_COS_PITCH
-    return c
-
-
-def attitude_from_acceleration(
-    ax: float,
-    ay: float,
-    az: float,
-    jx: float,
-    jy: float,
-    jz: float,
-    sx: float,
-    sy: float,
-    sz: float,
-    yaw: float,
-    yaw_rate: float,
-    yaw_acceleration: float,
-    gravity: float,
-    max_tilt: float,
-    min_vertical: float,
-) -> tuple[float, float, float, float, float, float, float]:
-    """Exact inversion of the translational equations for thrust and tilt (NOTES.md item 7).
-
-    The paper's section 3 gives ``m a = U1 R_IB e3 - m g e3``. With ``f = a + g e3`` (the
-    specific force the rotors must produce, ENU) rotated into the heading frame by ``-psi``,
-    ``f1 = cos(psi) fx + sin(psi) fy``, ``f2 = -sin(psi) fx + cos(psi) fy``, ``f3 = fz``, the
-    third column of ``R_IB`` reads ``(c(phi) s(theta), -s(phi), c(phi) c(theta)) U1/m``, so
-
-        U1/m  = |f|,   theta_d = atan2(f1, f3),   phi_d = asin(-f2 / |f|).
-
-    (The paper's arcsin expressions of sections 4.1.3 / 4.2.3 mix ``c(phi)c(theta)`` where
-    this exact inversion has none.) The tilt of ``f`` from the vertical is bounded by
-    ``max_tilt`` by shrinking its horizontal part, its vertical part by ``min_vertical`` (the
-    rotors cannot pull down), and the arcsin argument is clamped to [-sin(max_tilt), sin(max_tilt)].
-
-    ``(jx, jy, jz)`` and ``(sx, sy, sz)`` are the first and second time derivatives of the
-    desired acceleration (the reference's jerk and snap as feed-forward); the chain rule
-    through the formulas above gives the desired Euler rates and accelerations, which the
-    attitude laws use as ``phi_d'``, ``phi_d''`` (zero while the tilt bound is active).
-
-    Returns ``(U1/m, phi_d, theta_d, phi_d', theta_d', phi_d'', theta_d'')``.
-    """
-    fz = az + gravity
-    limited = False
-    if fz < min_vertical:
-        fz = min_vertical
-        limited = True
-    horizontal = math.sqrt(ax * ax + ay * ay)
-    max_horizontal = fz * math.tan(max_tilt)
-    if horizontal > max_horizontal:
-        scale = max_horizontal / horizontal
-        ax *= scale
-        ay *= scale
-        limited = True
-    c = math.cos(yaw)
-    s = math.sin(yaw)
-    f1 = c * ax + s * ay
-    f2 = -s * ax + c * ay
-    f3 = fz
-    h2 = f1 * f1 + f3 * f3
-    h = math.sqrt(h2)
-    u2 = h2 + f2 * f2
-    u = math.sqrt(u2)
-    sin_max = math.sin(max_tilt)
-    pitch = math.atan2(f1, f3)
-    roll = math.asin(clamp(-f2 / u, -sin_max, sin_max))
-    if limited:
-        return u, roll, pitch, 0.0, 0.0, 0.0, 0.0
-    # First derivatives in the heading frame (rotating at yaw_rate).
-    g1 = c * jx + s * jy
-    g2 = -s * jx + c * jy
-    d1 = g1 + yaw_rate * f2
-    d2 = g2 - yaw_rate * f1
-    d3 = jz
-    # Second derivatives.
-    dd1 = c * sx + s * sy + yaw_rate * g2 + yaw_acceleration * f2 + yaw_rate * d2
-    dd2 = -s * sx + c * sy - yaw_rate * g1 - yaw_acceleration * f1 - yaw_rate * d1
-    dd3 = sz
-    h_dot = (f1 * d1 + f3 * d3) / h
-    u_dot = (f1 * d1 + f2 * d2 + f3 * d3) / u
-    pitch_rate = (f3 * d1 - f1 * d3) / h2
-    roll_rate = (f2 * h_dot - h * d2) / u2
-    h_ddot = (d1 * d1 + f1 * dd1 + d3 * d3 + f3 * dd3) / h - h_dot * h_dot / h
-    pitch_acc = (f3 * dd1 - f1 * dd3) / h2 - 2.0 * pitch_rate * h_dot / h
-    roll_acc = (f2 * h_ddot - h * dd2) / u2 - 2.0 * roll_rate * u_dot / u
-    return u, roll, pitch, roll_rate, pitch_rate, roll_acc, pitch_acc
-
-
-def euler_rates(roll: float, pitch: float, p: float, q: float, r: float) -> tuple[float, float, float]:
-    """``gamma' = T(gamma) omega`` (paper section 3), with cos(theta) clamped (item 12)."""
-    sr = math.sin(roll)
-    cr = math.cos(roll)
-    cp = safe_cos(math.cos(pitch))
-    sp = math.sin(pitch)
-    a = q * sr + r * cr
-    return p + a * sp / cp, q * cr - r * sr, a / cp
-
-
 class TorqueMap:
-    """Body torques that produce desired Euler-angle accelerations, exactly.
+    """Body torques for desired Euler-angle accelerations: the attitude rows of
+    :func:`offboard.model.inversion.decoupled_inputs` (no damping), for checks and tools."""
 
-    From ``gamma' = T(gamma) omega`` (section 3), ``gamma'' = T omega' + d`` with
-
-        d = (theta' phi' tan(theta) + psi' theta' / c(theta),
-             -psi' c(theta) phi',
-             theta' phi' / c(theta) + psi' tan(theta) theta'),
-
-    and Euler's equation with a diagonal inertia (NOTES.md item 3, the paper's signs flipped):
-
-        p' = (Iyy - Izz)/Ixx q r + U2/Ixx,  q' = (Izz - Ixx)/Iyy p r + U3/Iyy,
-        r' = (Ixx - Iyy)/Izz p q + U4/Izz.
-
-    So ``omega'_d = T^-1 (gamma''_d - d)`` and ``U = I omega'_d - (coupling)``. This is the
-    inverse of the attitude block of the decoupling matrix of section 4.3.1 (``T I^-1``) and
-    reduces to the paper's per-axis ``g(x) = 1/Ixx, 1/Iyy, 1/Izz`` (yaw: 1/Izz, NOTES item 6)
-    near hover. The rotor gyroscopic term needs rotor speeds the controller does not measure
-    and is left to the feedback (it is below 1e-3 of the torque authority on the presets).
-    """
-
-    __slots__ = ("ixx", "iyy", "izz", "a_roll", "a_pitch", "a_yaw")
+    __slots__ = ("ixx", "iyy", "izz")
 
     def __init__(self, ixx: float, iyy: float, izz: float):
         self.ixx = ixx
         self.iyy = iyy
         self.izz = izz
-        self.a_roll = iyy - izz
-        self.a_pitch = izz - ixx
-        self.a_yaw = ixx - iyy
 
-    def torques(
-        self,
-        roll: float,
-        pitch: float,
-        p: float,
-        q: float,
-        r: float,
-        roll_rate: float,
-        pitch_rate: float,
-        yaw_rate: float,
-        roll_acc: float,
-        pitch_acc: float,
-        yaw_acc: float,
-    ) -> tuple[float, float, float]:
+    def torques(self, roll, pitch, p, q, r, roll_rate, pitch_rate, yaw_rate, roll_acc, pitch_acc, yaw_acc):
         """``(U2, U3, U4)`` [N m] for desired Euler accelerations, given the Euler rates."""
-        sr = math.sin(roll)
-        cr = math.cos(roll)
-        sp = math.sin(pitch)
-        cp = math.cos(pitch)
-        cps = safe_cos(cp)
-        tp = sp / cps
-        b_roll = roll_acc - (pitch_rate * roll_rate * tp + yaw_rate * pitch_rate / cps)
-        b_pitch = pitch_acc + yaw_rate * cp * roll_rate
-        b_yaw = yaw_acc - (pitch_rate * roll_rate / cps + yaw_rate * tp * pitch_rate)
-        # omega' = T^-1 b
-        dp = b_roll - sp * b_yaw
-        dq = cr * b_pitch + sr * cp * b_yaw
-        dr = -sr * b_pitch + cr * cp * b_yaw
-        return (
-            self.ixx * dp - self.a_roll * q * r,
-            self.iyy * dq - self.a_pitch * p * r,
-            self.izz * dr - self.a_yaw * p * q,
-        )
+        _, tx, ty, tz = decoupled_inputs(1.0, self.ixx, self.iyy, self.izz, 0.0, roll, pitch, p, q, r, roll_rate,
+                                         pitch_rate, yaw_rate, -1.0, 0.0, roll_acc, pitch_acc, yaw_acc, 0.0, 0.0)
+        return tx, ty, tz
 
 
 def torque_authority(params) -> tuple[float, float, float]:
@@ -353,32 +207,41 @@ class CascadeLaw:
 
     Outer loop: x, y, z channels give the desired acceleration ``a_cmd = a_d + u`` and its
     derivative (reference jerk plus the derivative of the feedback, from an acceleration
-    estimate ``U1/m R e3 - g e3`` built from the last thrust and the measured attitude);
-    :func:`attitude_from_acceleration` inverts it exactly for the tilt (NOTES item 7) and the
-    desired Euler rates and accelerations. The collective thrust is the altitude law of
-    section 4.1.1, ``U1 = m (z''_cmd + g) / (c(phi) c(theta))`` (the divisor clamped).
-    The known linear drag (``params.linear_drag``) and angular damping are cancelled too.
-    The vertical specific force is kept above ``min_thrust_ratio`` g so that the rotors keep
-    room for the torques (a near-zero collective leaves no differential thrust to level with).
-    Inner loop: roll, pitch, yaw channels give desired Euler accelerations, which
-    :class:`TorqueMap` turns into the torques U2..U4 exactly (NOTES items 3, 6, 12).
+    estimate ``U1/m R e3 - K v/m + b/m - g e3`` built from the last thrust and the measured
+    attitude); :func:`~offboard.model.inversion.attitude_from_acceleration` inverts it exactly
+    for the tilt (NOTES item 7) and the desired Euler rates and accelerations. Inner loop:
+    roll, pitch, yaw channels give desired Euler accelerations. The collective thrust and the
+    torques are then ``Lambda^-1 (v - b)`` (:func:`~offboard.model.inversion.decoupled_inputs`:
+    the altitude law ``U1 = m (z''_cmd + g) / (c(phi) c(theta))`` of section 4.1.1 and the exact
+    torque map, NOTES items 3, 6, 9, 12). The model's drag ``K v`` (``params.linear_drag``)
+    and angular damping are cancelled; with a :class:`~offboard.control.estimator.ForceEstimator`
+    the mass, drag and horizontal force are its estimates instead of the nominal values
+    (certainty equivalence; the argument is in that module). The vertical specific force is
+    kept above ``min_thrust_ratio`` g so that the rotors keep room for the torques.
+
+    Feasibility: the thrust and torques are what the rotors can give, the request itself when
+    it fits the rotor limits, else its allocation with PX4's priority (``mixers``: roll and
+    pitch first, then the collective, yaw given up first); ``Command.feasible`` and
+    ``Command.given_up`` say which and by how much.
     """
 
     name = "cascade"
 
-    def __init__(self, params, channels: dict[str, Channel], max_tilt: float, min_thrust_ratio: float = 0.3):
+    def __init__(self, params, channels: dict[str, Channel], max_tilt: float, min_thrust_ratio: float = 0.3,
+                 estimator=None):
         self.params = params
         self.mass = params.mass
         self.gravity = params.gravity
         self.max_tilt = max_tilt
         self.cos_max_tilt = math.cos(max_tilt)
         self.min_vertical = min_thrust_ratio * params.gravity
-        self.max_thrust = params.max_collective_thrust
+        self.inertia = (params.ixx, params.iyy, params.izz)
         self.torque_map = TorqueMap(params.ixx, params.iyy, params.izz)
         self.drag_per_mass = params.linear_drag / params.mass
         self.angular_damping = params.angular_damping
-        tx, ty, tz = torque_authority(params)
-        self.torque_limits = (2.0 * tx, 2.0 * ty, 2.0 * tz)
+        self.mixer = mixers.mixer_for(params)
+        self.estimator = estimator
+        self.compensate_force = estimator is not None and estimator.gains.compensate_force
         self.channels = channels
         self._x = channels["x"]
         self._y = channels["y"]
@@ -394,6 +257,8 @@ class CascadeLaw:
             channel.reset()
         self.clock.reset()
         self.last_thrust = self.params.hover_thrust
+        if self.estimator is not None:
+            self.estimator.reset()
 
     def update(self, t, state, reference):
         dt = self.clock.tick(t)
@@ -401,99 +266,84 @@ class CascadeLaw:
         roll = state.roll
         pitch = state.pitch
         yaw = state.yaw
-        sr = math.sin(roll)
-        cr = math.cos(roll)
-        sp = math.sin(pitch)
-        cp = math.cos(pitch)
-        sy = math.sin(yaw)
-        cy = math.cos(yaw)
-        # Acceleration estimate from the last thrust along the measured body z (ENU).
-        k = self.last_thrust / self.mass
-        drag = self.drag_per_mass
+        p = state.p
+        q = state.q
+        r = state.r
         svx, svy, svz = state.vx, state.vy, state.vz
-        ax_est = (cr * sp * cy + sr * sy) * k - drag * svx
-        ay_est = (cr * sp * sy - sr * cy) * k - drag * svy
-        az_est = cr * cp * k - g - drag * svz
+        estimator = self.estimator
+        if estimator is None:
+            mass = self.mass
+            dx = dy = dz = self.drag_per_mass
+            fx = fy = 0.0
+            estimate = None
+        else:
+            estimate = estimator.update(dt, roll, pitch, yaw, svx, svy, svz)
+            mass, kx, ky, kz, bx, by = estimate
+            inverse_mass = 1.0 / mass
+            dx, dy, dz = kx * inverse_mass, ky * inverse_mass, kz * inverse_mass
+            if self.compensate_force:
+                fx, fy = bx * inverse_mass, by * inverse_mass
+            else:
+                fx = fy = 0.0
+        # Acceleration estimate from the last thrust along the measured body z (ENU).
+        ax_est, ay_est, az_est = inversion.translational_acceleration(
+            roll, pitch, yaw, self.last_thrust / mass, svx, svy, svz, dx, dy, dz, fx, fy, 0.0, g)
 
         px, py, pz = reference.position
         vx, vy, vz = reference.velocity
         ax, ay, az = reference.acceleration
         jx, jy, jz = reference.jerk
         snx, sny, snz = reference.snap
-        ux, ux_dot, _, v_x = self._x.step(px - state.x, vx - state.vx, ax - ax_est, dt)
-        uy, uy_dot, _, v_y = self._y.step(py - state.y, vy - state.vy, ay - ay_est, dt)
-        uz, uz_dot, _, v_z = self._z.step(pz - state.z, vz - state.vz, az - az_est, dt)
-        # The rotors must also cancel the known linear drag (m a = U1 R e3 - m g e3 - k_v v).
-        ax += ux + drag * svx
-        ay += uy + drag * svy
-        az += uz + drag * svz
+        ux, ux_dot, _, v_x = self._x.step(px - state.x, vx - svx, ax - ax_est, dt)
+        uy, uy_dot, _, v_y = self._y.step(py - state.y, vy - svy, ay - ay_est, dt)
+        uz, uz_dot, _, v_z = self._z.step(pz - state.z, vz - svz, az - az_est, dt)
+        az += uz
         yaw_rate_d = reference.yaw_rate
         yaw_acc_d = reference.yaw_acceleration
+        # The rotors must also cancel the drag and the force: U1 R e3 = m (a_cmd + g e3) + K v - b.
         _, roll_d, pitch_d, roll_rate_d, pitch_rate_d, roll_acc_d, pitch_acc_d = attitude_from_acceleration(
-            ax, ay, az,
-            jx + ux_dot + drag * ax_est, jy + uy_dot + drag * ay_est, jz + uz_dot + drag * az_est,
+            ax + ux + dx * svx - fx, ay + uy + dy * svy - fy, az + dz * svz,
+            jx + ux_dot + dx * ax_est, jy + uy_dot + dy * ay_est, jz + uz_dot + dz * az_est,
             snx, sny, snz, yaw, yaw_rate_d, yaw_acc_d, g, self.max_tilt, self.min_vertical,
         )
-        fz = az + g
-        if fz < self.min_vertical:
-            fz = self.min_vertical
-        tilt_cos = cr * cp
-        if tilt_cos < self.cos_max_tilt:
-            tilt_cos = self.cos_max_tilt
-        thrust = self.mass * fz / tilt_cos
-        if thrust > self.max_thrust:
-            thrust = self.max_thrust
-        self.last_thrust = thrust
 
         # Inner loop on the Euler angles; measured Euler rates through T(gamma).
-        p = state.p
-        q = state.q
-        r = state.r
-        cps = safe_cos(cp)
-        a = q * sr + r * cr
-        roll_rate = p + a * sp / cps
-        pitch_rate = q * cr - r * sr
-        yaw_rate = a / cps
+        roll_rate, pitch_rate, yaw_rate = euler_rates(roll, pitch, p, q, r)
         yaw_d = reference.yaw
-        e_yaw = (yaw_d - yaw + math.pi) % TWO_PI - math.pi
+        e_yaw = wrap_angle(yaw_d - yaw)
         u_roll, _, c_roll, v_roll = self._roll.step(roll_d - roll, roll_rate_d - roll_rate, 0.0, dt)
         u_pitch, _, c_pitch, v_pitch = self._pitch.step(pitch_d - pitch, pitch_rate_d - pitch_rate, 0.0, dt)
         u_yaw, _, c_yaw, v_yawc = self._yaw.step(e_yaw, yaw_rate_d - yaw_rate, 0.0, dt)
-        # TorqueMap.torques, inlined with the trigonometry already at hand (a fifth of the cost)
-        tp = sp / cps
-        b_roll = roll_acc_d + u_roll - (pitch_rate * roll_rate * tp + yaw_rate * pitch_rate / cps)
-        b_pitch = pitch_acc_d + u_pitch + yaw_rate * cp * roll_rate
-        b_yaw = yaw_acc_d + u_yaw - (pitch_rate * roll_rate / cps + yaw_rate * tp * pitch_rate)
-        tm = self.torque_map
-        kw = self.angular_damping  # the known damping torque -k_w omega, cancelled
-        tau_x = tm.ixx * (b_roll - sp * b_yaw) - tm.a_roll * q * r + kw * p
-        tau_y = tm.iyy * (cr * b_pitch + sr * cp * b_yaw) - tm.a_pitch * p * r + kw * q
-        tau_z = tm.izz * (-sr * b_pitch + cr * cp * b_yaw) - tm.a_yaw * p * q + kw * r
-        lx, ly, lz = self.torque_limits
-        tau_x = lx if tau_x > lx else -lx if tau_x < -lx else tau_x
-        tau_y = ly if tau_y > ly else -ly if tau_y < -ly else tau_y
-        tau_z = lz if tau_z > lz else -lz if tau_z < -lz else tau_z
+        ixx, iyy, izz = self.inertia
+        thrust, tau_x, tau_y, tau_z = decoupled_inputs(
+            mass, ixx, iyy, izz, self.angular_damping, roll, pitch, p, q, r, roll_rate, pitch_rate, yaw_rate,
+            -g - dz * svz, az, roll_acc_d + u_roll, pitch_acc_d + u_pitch, yaw_acc_d + u_yaw,
+            self.min_vertical, self.cos_max_tilt,
+        )
+        achieved = self.mixer.feasible_wrench(thrust, tau_x, tau_y, tau_z)
+        self.last_thrust = achieved[0]
+        if estimator is not None:
+            estimator.hold(self.mixer.feasible_commands)
         # Body-rate target from the virtual Euler rates, omega = T^-1 gamma' (finite everywhere).
-        wr = roll_rate_d + c_roll
-        wp = pitch_rate_d + c_pitch
-        wy = yaw_rate_d + c_yaw
+        rates = body_rates_from_euler_rates(roll, pitch, roll_rate_d + c_roll, pitch_rate_d + c_pitch,
+                                            yaw_rate_d + c_yaw)
         # The attitude target for an attitude setpoint: the same thrust axis, expressed with the
         # desired yaw (an autopilot aligns the thrust axis of (roll, pitch, yaw_d) first; the
         # inner law above works with the measured yaw, which is what acts now).
-        roll_t, pitch_t = roll_d, pitch_d
         if e_yaw > 1e-6 or e_yaw < -1e-6:
-            srd, crd = math.sin(roll_d), math.cos(roll_d)
-            spd, cpd = math.sin(pitch_d), math.cos(pitch_d)
-            bx = crd * spd * cy + srd * sy
-            by = crd * spd * sy - srd * cy
-            syd, cyd = math.sin(yaw_d), math.cos(yaw_d)
-            f2 = -syd * bx + cyd * by
-            pitch_t = math.atan2(cyd * bx + syd * by, crd * cpd)
-            roll_t = math.asin(-f2 if -1.0 < -f2 < 1.0 else (1.0 if f2 < 0.0 else -1.0))
-        return Command(
-            thrust,
-            (tau_x, tau_y, tau_z),
-            (roll_t, pitch_t, wrap_angle(yaw_d)),
-            (wr - sp * wy, cr * wp + sr * cp * wy, -sr * wp + cr * cp * wy),
+            roll_d, pitch_d = inversion.attitude_with_yaw(roll_d, pitch_d, yaw, yaw_d)
+        command = Command(
+            achieved[0],
+            (achieved[1], achieved[2], achieved[3]),
+            (roll_d, pitch_d, wrap_angle(yaw_d)),
+            rates,
             {"x": v_x, "y": v_y, "z": v_z, "roll": v_roll, "pitch": v_pitch, "yaw": v_yawc},
         )
+        if not achieved[4]:
+            command.feasible = False
+            command.given_up = (thrust - achieved[0], tau_x - achieved[1], tau_y - achieved[2], tau_z - achieved[3])
+        if estimate is not None:
+            command.mass_estimate = mass
+            command.drag_estimate = (estimate[1], estimate[2], estimate[3])
+            command.force_estimate = (estimate[4], estimate[5], 0.0)
+        return command

@@ -17,8 +17,8 @@ the third row reads c(phi)/Iyy), and
 
     b_in = (-g, T(gamma) I^-1 (-(omega x I omega)) + d(gamma, gamma')),
 
-with ``d = T' omega`` (see :class:`common.TorqueMap`). The control ``u_in = Lambda_in^-1
-(v_in - b_in)`` makes each output a double integrator ``y'' = v``; ``Lambda_in^-1`` is
+with ``d = T' omega`` (see :func:`offboard.model.inversion.decoupled_inputs`). The control
+``u_in = Lambda_in^-1 (v_in - b_in)`` makes each output a double integrator ``y'' = v``; ``Lambda_in^-1`` is
 evaluated in closed form (``m / (c(phi)c(theta))`` and ``I T^-1``, both finite for every
 attitude once c(phi)c(theta) is clamped, NOTES item 12), not by a numeric inverse.
 
@@ -30,8 +30,8 @@ gains. ``V = 1/2 x' P x`` with ``x = (xi, e, e')`` is each channel's Lyapunov fu
 Outer loop (section 4.3.2, only sketched in the paper; NOTES item 11): x and y are double
 integrators in the desired horizontal acceleration; they get the same LQI law, and the
 acceleration (with z's) is inverted exactly for the tilt targets phi_d, theta_d
-(:func:`common.attitude_from_acceleration`), with their first and second derivatives as the
-inner loop's feed-forward.
+(:func:`offboard.model.inversion.attitude_from_acceleration`), with their first and second
+derivatives as the inner loop's feed-forward.
 """
 
 from __future__ import annotations
@@ -41,17 +41,10 @@ import math
 import numpy as np
 from pydantic import Field, field_validator
 
-from offboard.control.common import (
-    AXES,
-    CascadeLaw,
-    Channel,
-    Gains,
-    safe_cos,
-    slowed_defaults,
-    soft_limit,
-    validate_gains,
-)
+from offboard.control.common import AXES, CascadeLaw, Channel, Gains, slowed_defaults, soft_limit, validate_gains
+from offboard.control.estimator import EstimatorGains, make_estimator
 from offboard.control.lqr import lqi_channel
+from offboard.model import inversion
 
 NAME = "feedback_linearization"
 
@@ -85,6 +78,7 @@ class FeedbackLinearizationGains(Gains):
     pitch: LqiWeights = _weights((2.0e3, 4.0e4, 300.0), 1.0, 0.2)
     yaw: LqiWeights = _weights((400.0, 400.0, 20.0), 1.0, 0.1)
     max_tilt: float = Field(math.radians(35.0), gt=0, lt=math.pi / 2, description="tilt bound [rad]")
+    estimator: EstimatorGains = Field(default_factory=EstimatorGains, description="online mass/drag/force estimate")
 
 
 def vehicle_defaults(params) -> dict:
@@ -147,47 +141,18 @@ class FeedbackLinearization(CascadeLaw):
         self.gains = validate_gains(NAME, FeedbackLinearizationGains, gains, vehicle_defaults(params))
         g = self.gains
         channels = {axis: LqiChannel(getattr(g, axis)) for axis in AXES}
-        super().__init__(params, channels, g.max_tilt)
+        super().__init__(params, channels, g.max_tilt, estimator=make_estimator(params, g.estimator))
 
     def decoupling_matrix(self, state) -> np.ndarray:
-        """``Lambda_in(x_in)`` of section 4.3.1 (4 x 4; cos(theta) clamped)."""
+        """``Lambda_in(x_in)`` of section 4.3.1 (4 x 4; cos(theta) clamped), as the law flies it
+        (:func:`offboard.model.inversion.decoupling_matrix`)."""
         p = self.params
-        sr, cr = math.sin(state.roll), math.cos(state.roll)
-        cp = safe_cos(math.cos(state.pitch))
-        tp = math.sin(state.pitch) / cp
-        return np.array(
-            [
-                [cr * cp / p.mass, 0.0, 0.0, 0.0],
-                [0.0, 1.0 / p.ixx, sr * tp / p.iyy, cr * tp / p.izz],
-                [0.0, 0.0, cr / p.iyy, -sr / p.izz],
-                [0.0, 0.0, sr / (p.iyy * cp), cr / (p.izz * cp)],
-            ]
-        )
+        return inversion.decoupling_matrix(p.mass, p.ixx, p.iyy, p.izz, state.roll, state.pitch)
 
     def drift_vector(self, state) -> np.ndarray:
-        """``b_in(x_in)``: the outputs' second derivatives with ``u_in = 0``."""
+        """``b_in(x_in)``: the outputs' second derivatives with ``u_in = 0`` (the model's drag
+        and damping included; :func:`offboard.model.inversion.drift_vector`)."""
         p = self.params
-        sr, cr = math.sin(state.roll), math.cos(state.roll)
-        cp = safe_cos(math.cos(state.pitch))
-        tp = math.sin(state.pitch) / cp
-        om_p, om_q, om_r = state.p, state.q, state.r
-        a = om_q * sr + om_r * cr
-        roll_rate = om_p + a * tp
-        pitch_rate = om_q * cr - om_r * sr
-        yaw_rate = a / cp
-        coupling = np.array(
-            [
-                (p.iyy - p.izz) / p.ixx * om_q * om_r,
-                (p.izz - p.ixx) / p.iyy * om_p * om_r,
-                (p.ixx - p.iyy) / p.izz * om_p * om_q,
-            ]
-        )
-        t = np.array([[1.0, sr * tp, cr * tp], [0.0, cr, -sr], [0.0, sr / cp, cr / cp]])
-        d = np.array(
-            [
-                pitch_rate * roll_rate * tp + yaw_rate * pitch_rate / cp,
-                -yaw_rate * math.cos(state.pitch) * roll_rate,
-                pitch_rate * roll_rate / cp + yaw_rate * tp * pitch_rate,
-            ]
-        )
-        return np.concatenate([[-p.gravity], t @ coupling + d])
+        return inversion.drift_vector(p.mass, p.ixx, p.iyy, p.izz, p.angular_damping,
+                                      -p.gravity - self.drag_per_mass * state.vz,
+                                      state.roll, state.pitch, state.p, state.q, state.r)

@@ -31,6 +31,7 @@ import math
 
 from pydantic import Field
 
+import mixers
 from offboard.control.base import Command
 from offboard.control.common import Gains, StepClock, clamp, torque_authority, validate_gains
 from offboard.model.frames import euler_to_quaternion, quaternion_from_rotation_entries, quaternion_multiply
@@ -84,6 +85,7 @@ class PX4Cascade:
         self.tan_tilt = math.tan(g.mpc_tiltmax_air)
         tx, ty, tz = torque_authority(params)
         self.authority = (tx, ty, tz)
+        self.mixer = mixers.mixer_for(params)
         self.rate_p = (g.mc_rollrate_p, g.mc_pitchrate_p, g.mc_yawrate_p)
         self.rate_i = (g.mc_rollrate_i, g.mc_pitchrate_i, g.mc_yawrate_i)
         self.rate_d = (g.mc_rollrate_d, g.mc_pitchrate_d, g.mc_yawrate_d)
@@ -211,13 +213,13 @@ class PX4Cascade:
         kpp, kpq, kpr = self.rate_p
         kdp, kdq, kdr = self.rate_d
         ax_, ay_, az_ = self.authority
-        return Command(
-            thrust,
-            (
-                clamp(kpp * erp + ip - kdp * fdp, -1.0, 1.0) * ax_,
-                clamp(kpq * erq + iq - kdq * fdq, -1.0, 1.0) * ay_,
-                clamp(kpr * err + ir - kdr * fdr, -1.0, 1.0) * az_,
-            ),
+        tx = clamp(kpp * erp + ip - kdp * fdp, -1.0, 1.0) * ax_
+        ty = clamp(kpq * erq + iq - kdq * fdq, -1.0, 1.0) * ay_
+        tz = clamp(kpr * err + ir - kdr * fdr, -1.0, 1.0) * az_
+        achieved = self.mixer.feasible_wrench(thrust, tx, ty, tz)
+        command = Command(
+            achieved[0],
+            achieved[1:4],
             (roll_d, pitch_d, yaw_d),
             (wsx, wsy, wsz),
             {
@@ -228,3 +230,7 @@ class PX4Cascade:
                 "rates": 0.5 * (erp * erp + erq * erq + err * err),
             },
         )
+        if not achieved[4]:
+            command.feasible = False
+            command.given_up = (thrust - achieved[0], tx - achieved[1], ty - achieved[2], tz - achieved[3])
+        return command

@@ -17,9 +17,10 @@ The switching function f is selectable:
 The default is ``saturation``: no chattering, and outside the layer the law is the paper's.
 
 As in section 4.2.3 the x, y channels produce the desired horizontal accelerations, inverted
-exactly for thrust and tilt (NOTES item 7, :func:`common.attitude_from_acceleration`); z gives
-the altitude law (4.2.1), roll/pitch/yaw the torques (4.2.2) through the corrected coupling
-and ``T(gamma)`` (:class:`common.TorqueMap`).
+exactly for thrust and tilt (NOTES item 7,
+:func:`offboard.model.inversion.attitude_from_acceleration`); z gives the altitude law (4.2.1),
+roll/pitch/yaw the torques (4.2.2) through the corrected coupling and ``T(gamma)``
+(:func:`offboard.model.inversion.decoupled_inputs`).
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ from typing import Literal
 from pydantic import Field
 
 from offboard.control.common import AXES, CascadeLaw, Channel, Gains, slowed_defaults, soft_limit, validate_gains
+
+from offboard.control.estimator import EstimatorGains, make_estimator
 
 NAME = "sliding_mode"
 SWITCHING_FUNCTIONS = ("sign", "saturation", "tanh")
@@ -57,6 +60,7 @@ class SlidingModeGains(Gains):
     yaw: SlidingChannelGains = _channel(6.0, 8.0, 1.0, 0.5)
     switching: Literal["sign", "saturation", "tanh"] = "saturation"
     max_tilt: float = Field(math.radians(35.0), gt=0, lt=math.pi / 2, description="tilt bound [rad]")
+    estimator: EstimatorGains = Field(default_factory=EstimatorGains, description="online mass/drag/force estimate")
 
 
 def _slow_down(channel: dict, sigma: float) -> None:
@@ -128,4 +132,4 @@ class SlidingMode(CascadeLaw):
         self.gains = validate_gains(NAME, SlidingModeGains, gains, vehicle_defaults(params))
         g = self.gains
         channels = {axis: SlidingChannel(getattr(g, axis), g.switching) for axis in AXES}
-        super().__init__(params, channels, g.max_tilt)
+        super().__init__(params, channels, g.max_tilt, estimator=make_estimator(params, g.estimator))
