@@ -11,10 +11,14 @@ A normalised *collective* thrust c (MAVLink SET_ATTITUDE_TARGET.thrust) means "e
 commanded to u = c". ``collective_from_normalized`` and ``normalized_from_collective`` are the only
 place that meaning is defined; the mock vehicle and the offboard client both use them.
 
-Every function takes floats or numpy arrays (element-wise).
+Every function takes floats or numpy arrays (element-wise); a float gives a float, computed
+with :mod:`math` (control loops convert one collective per step, where numpy's per-call cost
+would be most of the work).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -23,13 +27,33 @@ from offboard.model.params import LinearThrust, QuadraticThrust, VehicleParams
 ThrustModel = QuadraticThrust | LinearThrust
 
 
+def _clip01(u):
+    if type(u) is float:
+        return 0.0 if u < 0.0 else 1.0 if u > 1.0 else u
+    return np.clip(u, 0.0, 1.0)
+
+
+def _positive(x):
+    if type(x) is float:
+        return x if x > 0.0 else 0.0
+    return np.maximum(np.asarray(x, dtype=float), 0.0)
+
+
+def _sqrt(x):
+    return math.sqrt(x) if type(x) is float else np.sqrt(x)
+
+
+def _as_float(x):
+    return x if type(x) is float else np.asarray(x, dtype=float)
+
+
 def _omega_min(model: ThrustModel) -> float:
     return model.omega_min if isinstance(model, QuadraticThrust) else 0.0
 
 
 def rotor_speed_from_command(model: ThrustModel, u):
     """Commanded (steady-state) rotor speed [rad/s] for u in [0, 1] (clipped)."""
-    u = np.clip(u, 0.0, 1.0)
+    u = _clip01(u)
     low = _omega_min(model)
     return low + u * (model.omega_max - low)
 
@@ -37,12 +61,12 @@ def rotor_speed_from_command(model: ThrustModel, u):
 def command_from_rotor_speed(model: ThrustModel, omega):
     """The command u in [0, 1] whose steady-state rotor speed is ``omega`` (clipped)."""
     low = _omega_min(model)
-    return np.clip((np.asarray(omega, dtype=float) - low) / (model.omega_max - low), 0.0, 1.0)
+    return _clip01((_as_float(omega) - low) / (model.omega_max - low))
 
 
 def thrust_from_rotor_speed(model: ThrustModel, omega):
     """Rotor thrust [N] at rotor speed ``omega`` [rad/s]."""
-    omega = np.asarray(omega, dtype=float)
+    omega = _as_float(omega)
     if isinstance(model, QuadraticThrust):
         return model.thrust_coefficient * omega * omega
     return model.thrust_max * omega / model.omega_max
@@ -50,9 +74,9 @@ def thrust_from_rotor_speed(model: ThrustModel, omega):
 
 def rotor_speed_from_thrust(model: ThrustModel, thrust):
     """Rotor speed [rad/s] that gives ``thrust`` [N] (negative thrust reads as zero)."""
-    thrust = np.maximum(np.asarray(thrust, dtype=float), 0.0)
+    thrust = _positive(thrust)
     if isinstance(model, QuadraticThrust):
-        return np.sqrt(thrust / model.thrust_coefficient)
+        return _sqrt(thrust / model.thrust_coefficient)
     return thrust / model.thrust_max * model.omega_max
 
 
@@ -73,9 +97,9 @@ def rotor_thrust_limits(model: ThrustModel) -> tuple[float, float]:
 
 def collective_from_normalized(params: VehicleParams, c: float) -> float:
     """Collective thrust [N] when every motor is commanded to u = c (clipped to [0, 1])."""
-    return float(rotor_thrust_from_command(params.thrust, c)) * len(params.rotors)
+    return float(rotor_thrust_from_command(params.thrust, float(c))) * len(params.rotors)
 
 
 def normalized_from_collective(params: VehicleParams, thrust_N: float) -> float:
     """The normalised collective c in [0, 1] that gives ``thrust_N`` [N] with all motors equal."""
-    return float(command_from_rotor_thrust(params.thrust, thrust_N / len(params.rotors)))
+    return float(command_from_rotor_thrust(params.thrust, float(thrust_N) / len(params.rotors)))
