@@ -282,7 +282,10 @@ def test_contract_interface_units_finiteness(name):
         assert all(abs(a) < math.pi for a in command.attitude)  # radians
         assert command.attitude[2] == pytest.approx(0.5, abs=0.05)
         assert len(command.body_rates) == 3 and _finite(command.body_rates)
-        assert command.lyapunov and all(v >= 0.0 and math.isfinite(v) for v in command.lyapunov.values())
+        # a Lyapunov function where the theory gives one; the PX4 baseline has labelled error norms
+        values = command.error_norms if name == "pid" else command.lyapunov
+        assert values and all(v >= 0.0 and math.isfinite(v) for v in values.values())
+        assert not (command.lyapunov if name == "pid" else command.error_norms)
     # reset forgets the integral states: the first command after reset repeats the very first one
     controller.reset()
     first = controller.update(0.0, State(x=0.9, y=-0.4, z=1.9), reference)

@@ -251,12 +251,16 @@ def test_attitude_from_thrust_direction(yaw, body_z):
     body_z = tuple(v / norm for v in body_z)
     q = attitude_from_thrust_direction(body_z, yaw)
     assert np.allclose(frames.quaternion_rotate(q, (0.0, 0.0, 1.0)), body_z, atol=1e-9)
-    # PX4's convention: body y is normal to the heading direction (the nose stays in the
-    # vertical plane of the heading)
-    left = frames.quaternion_rotate(q, (0.0, 1.0, 0.0))
-    assert abs(left[0] * math.cos(yaw) + left[1] * math.sin(yaw)) < 1e-9
-    assert frames.quaternion_rotate(q, (1.0, 0.0, 0.0))[0] * math.cos(yaw) + frames.quaternion_rotate(
-        q, (1.0, 0.0, 0.0))[1] * math.sin(yaw) > 0
+    # PX4's convention (ControlMath::bodyzToAttitude, body x = y_C x body z): the nose stays in
+    # the vertical plane of the heading, normal to its left direction y_C, so the ZYX yaw is
+    # the heading; thrust in the horizontal plane gives no frame, and PX4 points the nose down
+    nose = frames.quaternion_rotate(q, (1.0, 0.0, 0.0))
+    assert abs(-nose[0] * math.sin(yaw) + nose[1] * math.cos(yaw)) < 1e-9
+    if abs(body_z[2]) > 1e-6:
+        assert nose[0] * math.cos(yaw) + nose[1] * math.sin(yaw) > 0
+        assert frames.quaternion_to_euler(q)[2] == pytest.approx(frames.wrap_angle(yaw), abs=1e-9)
+    else:
+        assert nose == pytest.approx((0.0, 0.0, -1.0), abs=1e-9)
 
 
 def test_attitude_controller_points_body_z_first():

@@ -17,9 +17,11 @@ What it does, as PX4 does it (v1.14 behaviour where it matters to a MAVLink clie
   no setpoint for ``COM_OF_LOSS_T`` s starts the ``COM_OBL_RC_ACT`` failsafe (0-2 position
   hold, 3 return, 4 land, 5 hold, 6 terminate, 7 disarm). The failsafe mode holds until a
   new mode is selected or the vehicle disarms.
-* **Inner loops** (``control``): position -> attitude -> rates -> torques -> allocation
-  (``mixers.mixer_for(params).allocate``) -> normalised motor commands, which is all
-  ``step`` returns; the dynamics integrate those.
+* **Inner loops** (``control``: PX4's control library, ``offboard.control.px4_cascade``, the
+  one the ``pid`` baseline flies): position -> attitude -> rates -> normalised torque -> body
+  torque -> allocation (``mixers``, PX4's priority; its saturation feeds the rate integrators'
+  anti-windup) -> normalised motor commands, which is all ``step`` returns; the dynamics
+  integrate those.
 
 Frames: ENU/FLU inside (``State``); setpoints arrive already converted (``setpoints``).
 """
@@ -36,6 +38,8 @@ from offboard.model import frames
 from offboard.model.params import VehicleParams
 from offboard.model.state import State
 from offboard.model.thrust import collective_from_normalized, normalized_from_collective
+from offboard.control import px4_cascade
+from offboard.control.px4_cascade import Airframe
 from offboard.vehicle.control import (
     AttitudeController,
     PositionController,
@@ -131,9 +135,10 @@ class Autopilot:
         self.mixer = mixers.mixer_for(params)
         self.rotor_count = len(params.rotors)
         self.max_collective = collective_from_normalized(params, 1.0)
-        self.position_control = PositionController(params.mass, params.gravity, self.max_collective)
+        self.airframe = Airframe(params, self.mixer)
+        self.position_control = PositionController(self.airframe)
         self.attitude_control = AttitudeController()
-        self.rate_control = RateController((params.ixx, params.iyy, params.izz))
+        self.rate_control = RateController(self.airframe)
         self._parameters_version = -1
         self._configure()
 
@@ -167,7 +172,6 @@ class Autopilot:
         self._rtl_climb_altitude = home[2]
         self._last_state = State()
         self._last_thrust = 0.0
-        self._saturated = (False, False, False)
         self._quaternion: tuple[float, float, float, float] | None = None
         self._position_divider = max(1, int(round(control_rate_hz / 125.0)))
         self._position_phase = 0
@@ -189,26 +193,12 @@ class Autopilot:
         if p.version == self._parameters_version:
             return
         self._parameters_version = p.version
-        pc = self.position_control
-        pc.position_gain = (p["MPC_XY_P"], p["MPC_XY_P"], p["MPC_Z_P"])
-        pc.velocity_p = (p["MPC_XY_VEL_P_ACC"], p["MPC_XY_VEL_P_ACC"], p["MPC_Z_VEL_P_ACC"])
-        pc.velocity_i = (p["MPC_XY_VEL_I_ACC"], p["MPC_XY_VEL_I_ACC"], p["MPC_Z_VEL_I_ACC"])
-        pc.velocity_d = (p["MPC_XY_VEL_D_ACC"], p["MPC_XY_VEL_D_ACC"], p["MPC_Z_VEL_D_ACC"])
-        pc.max_speed_xy = p["MPC_XY_VEL_MAX"]
-        pc.max_climb = p["MPC_Z_VEL_MAX_UP"]
-        pc.max_descent = p["MPC_Z_VEL_MAX_DN"]
-        pc.tilt_max = math.radians(p["MPC_TILTMAX_AIR"])
-        pc.thrust_min = collective_from_normalized(self.params, p["MPC_THR_MIN"])
-        pc.thrust_max = max(collective_from_normalized(self.params, p["MPC_THR_MAX"]), pc.thrust_min)
-        self.attitude_control.configure(
-            (p["MC_ROLL_P"], p["MC_PITCH_P"], p["MC_YAW_P"]),
-            tuple(math.radians(p[name]) for name in ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX")),
-        )
-        self.rate_control.configure(
-            (p["MC_ROLLRATE_P"], p["MC_PITCHRATE_P"], p["MC_YAWRATE_P"]),
-            (p["MC_ROLLRATE_I"], p["MC_PITCHRATE_I"], p["MC_YAWRATE_I"]),
-            (p["MC_ROLLRATE_D"], p["MC_PITCHRATE_D"], 0.0),
-        )
+        # PX4's names and meanings; the library takes angles in radians
+        values = p.as_dict()
+        for name in ("MPC_TILTMAX_AIR", "MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX"):
+            values[name] = math.radians(values[name])
+        px4_cascade.configure(values, self.position_control.control, self.attitude_control.control,
+                              self.rate_control.control)
 
     # ------------------------------------------------------------------ status
     def _event(self, kind: str, text: str, severity: int = 6) -> None:
@@ -676,10 +666,11 @@ class Autopilot:
     def _rate_loop(self, dt, s: State, rates, thrust: float) -> tuple[float, ...]:
         self.target_rates = rates
         self.target_thrust = thrust
-        torque = self.rate_control.update((s.p, s.q, s.r), rates, dt, self._saturated)
+        torque = self.rate_control.update((s.p, s.q, s.r), rates, dt, self.landed)
         if not (math.isfinite(thrust) and all(map(math.isfinite, torque))):
-            self._saturated = (True, True, True)
+            self.rate_control.saturated((math.inf, math.inf, math.inf))
             return (0.0,) * self.rotor_count  # a diverged loop stops the motors, never raises
-        commands, given_up = self.mixer.motor_commands(thrust, torque)
-        self._saturated = ("roll" in given_up, "pitch" in given_up, "yaw" in given_up)
-        return commands
+        _, tx, ty, tz, _ = self.mixer.feasible_wrench(thrust, *torque)
+        # the allocation's saturation: the rate integrators do not push further (PX4's allocator feedback)
+        self.rate_control.saturated((torque[0] - tx, torque[1] - ty, torque[2] - tz))
+        return tuple(self.mixer.feasible_commands.tolist())

@@ -3,12 +3,13 @@
 Served over the MAVLink parameter protocol (PARAM_REQUEST_LIST / READ / SET -> PARAM_VALUE)
 and read by the autopilot every control step, so a PARAM_SET takes effect at once.
 
-Units follow PX4 (angles of limits in degrees, rates in deg/s, speeds in m/s) except the rate
-controller gains ``MC_*RATE_P/I/D``: PX4's are in normalised torque per rad/s, which only
-means something for one airframe's tuning; the mock's are **angular acceleration** gains
-[rad/s^2 per rad/s (P), per rad (I), per rad/s^2 (D)] that the rate loop multiplies by the
-vehicle's inertia. Their defaults come from the airframe's motor time constant (see
-``rate_gain_defaults``), so every preset flies without tuning.
+Units and meanings are PX4's (angles of limits in degrees, rates in deg/s, speeds in m/s,
+thrusts normalised as a fraction of the maximum thrust, the rate gains ``MC_*RATE_P/I/D`` in
+normalised torque per rad/s, per rad, per rad/s^2): the autopilot flies PX4's control library
+(:mod:`offboard.control.px4_cascade`), which turns normalised torque into newton metres with
+PX4's control-allocation scaling of this vehicle. The gain defaults are scaled to each
+airframe's own motors and inertia (``rate_gain_defaults``), so every preset flies without
+tuning; everything else defaults to PX4's values.
 """
 
 from __future__ import annotations
@@ -35,28 +36,40 @@ class ParamSpec:
 
 
 def rate_gain_defaults(params: VehicleParams, control_rate_hz: float) -> dict[str, float]:
-    """Rate and attitude gains for an airframe, from its motor lag and the control period.
+    """Rate and attitude gains for an airframe, from its motor lag and the control period, in
+    PX4's units.
 
     The rate loop sees roughly ``1 / (s (tau s + 1))`` with tau the motor time constant plus
     about 1.5 control periods of delay. A crossover of ``0.8 / tau`` keeps ~50 degrees of
-    phase margin; the attitude loop sits a factor ~4.5 below it (and never above PX4's 6.5).
+    phase margin; the attitude loop sits a factor ~4.5 below it (and never above PX4's default
+    MC_ROLL_P 4.0, MC_YAW_P 2.8). These angular-acceleration gains become PX4's
+    normalised-torque gains through the vehicle's inertia and PX4's allocation scaling
+    (``Airframe.torque_scale``). On the x500 that gives MC_ROLLRATE_P ~0.17 (PX4's default
+    0.15) but MC_YAWRATE_P ~1.2 (PX4's 0.2): the mock's yaw is stiffer than PX4's default
+    tuning, whose yaw rate loop is about as slow as its yaw attitude loop. PX4's own defaults
+    are the ``pid`` baseline's (:mod:`offboard.control.pid`).
     """
+    from offboard.control.px4_cascade import Airframe  # the vehicle side of the normalised torque
+
+    scale = Airframe(params).torque_scale
     tau = 0.5 * (params.motor_tau_up + params.motor_tau_down) + 1.5 / control_rate_hz
-    rate_p = min(60.0, max(5.0, 0.8 / tau))
-    attitude_p = min(6.5, rate_p / 4.5)
+    rate_p = min(60.0, max(5.0, 0.8 / tau))  # [rad/s^2 per rad/s]
     yaw_rate_p = 0.5 * rate_p
+    per_torque = (params.ixx / scale[0], params.iyy / scale[1], params.izz / scale[2])
     return {
-        "MC_ROLLRATE_P": rate_p,
-        "MC_ROLLRATE_I": rate_p,
+        "MC_ROLLRATE_P": rate_p * per_torque[0],
+        "MC_ROLLRATE_I": rate_p * per_torque[0],
         "MC_ROLLRATE_D": 0.0,
-        "MC_PITCHRATE_P": rate_p,
-        "MC_PITCHRATE_I": rate_p,
+        "MC_PITCHRATE_P": rate_p * per_torque[1],
+        "MC_PITCHRATE_I": rate_p * per_torque[1],
         "MC_PITCHRATE_D": 0.0,
-        "MC_YAWRATE_P": yaw_rate_p,
-        "MC_YAWRATE_I": 0.1 * yaw_rate_p,
-        "MC_ROLL_P": attitude_p,
-        "MC_PITCH_P": attitude_p,
+        "MC_YAWRATE_P": yaw_rate_p * per_torque[2],
+        "MC_YAWRATE_I": 0.1 * yaw_rate_p * per_torque[2],
+        "MC_YAWRATE_D": 0.0,
+        "MC_ROLL_P": min(4.0, rate_p / 4.5),
+        "MC_PITCH_P": min(4.0, rate_p / 4.5),
         "MC_YAW_P": min(2.8, yaw_rate_p / 4.5),
+        "MC_YAW_WEIGHT": 0.4,
     }
 
 
@@ -67,6 +80,7 @@ def _spec(name, default, kind, minimum, maximum, description):
 def parameter_specs(params: VehicleParams, control_rate_hz: float = 250.0) -> list[ParamSpec]:
     """Every parameter the mock serves, in the order PARAM_REQUEST_LIST lists them."""
     gains = rate_gain_defaults(params, control_rate_hz)
+    hover = params.mass * params.gravity / params.max_collective_thrust
     return [
         _spec("MAV_SYS_ID", 1, INT, 1, 250, "MAVLink system id"),
         _spec("MAV_COMP_ID", 1, INT, 1, 250, "MAVLink component id"),
@@ -104,22 +118,34 @@ def parameter_specs(params: VehicleParams, control_rate_hz: float = 250.0) -> li
         _spec("MPC_MAN_Y_MAX", 150.0, FLOAT, 0.0, 400.0, "POSCTL yaw rate at full stick [deg/s]"),
         _spec("MPC_HOLD_DZ", 0.1, FLOAT, 0.0, 1.0, "POSCTL stick deadzone [0..1]"),
         _spec("MPC_TILTMAX_AIR", 45.0, FLOAT, 20.0, 89.0, "tilt limit of the position controller [deg]"),
-        _spec("MPC_THR_MIN", 0.12, FLOAT, 0.05, 0.5, "minimum collective thrust in flight [0..1]"),
-        _spec("MPC_THR_MAX", 1.0, FLOAT, 0.0, 1.0, "maximum collective thrust [0..1]"),
+        _spec("MPC_THR_MIN", 0.12, FLOAT, 0.05, 0.5, "minimum collective thrust in flight [norm: fraction of the maximum]"),
+        _spec("MPC_THR_MAX", 1.0, FLOAT, 0.0, 1.0, "maximum collective thrust [norm: fraction of the maximum]"),
+        _spec("MPC_THR_HOVER", round(hover, 4), FLOAT, 0.1, 0.8,
+              "hover thrust [norm] (where PX4's hover-thrust estimator converges)"),
+        _spec("MPC_THR_XY_MARG", 0.3, FLOAT, 0.0, 0.5, "horizontal thrust margin at vertical saturation [norm]"),
+        _spec("MPC_ACC_DECOUPLE", 1, INT, 0, 1, "1: tilt from the horizontal acceleration only"),
         _spec("MC_ROLL_P", gains["MC_ROLL_P"], FLOAT, 0.0, 12.0, "roll attitude gain [1/s]"),
         _spec("MC_PITCH_P", gains["MC_PITCH_P"], FLOAT, 0.0, 12.0, "pitch attitude gain [1/s]"),
         _spec("MC_YAW_P", gains["MC_YAW_P"], FLOAT, 0.0, 5.0, "yaw attitude gain [1/s]"),
+        _spec("MC_YAW_WEIGHT", gains["MC_YAW_WEIGHT"], FLOAT, 0.0, 1.0, "yaw weight against roll and pitch [0..1]"),
         _spec("MC_ROLLRATE_MAX", 220.0, FLOAT, 0.0, 1800.0, "roll rate limit [deg/s]"),
         _spec("MC_PITCHRATE_MAX", 220.0, FLOAT, 0.0, 1800.0, "pitch rate limit [deg/s]"),
         _spec("MC_YAWRATE_MAX", 200.0, FLOAT, 0.0, 1800.0, "yaw rate limit [deg/s]"),
-        _spec("MC_ROLLRATE_P", gains["MC_ROLLRATE_P"], FLOAT, 0.0, 500.0, "roll rate P [rad/s^2 per rad/s]"),
-        _spec("MC_ROLLRATE_I", gains["MC_ROLLRATE_I"], FLOAT, 0.0, 500.0, "roll rate I [rad/s^2 per rad]"),
-        _spec("MC_ROLLRATE_D", gains["MC_ROLLRATE_D"], FLOAT, 0.0, 10.0, "roll rate D [-]"),
-        _spec("MC_PITCHRATE_P", gains["MC_PITCHRATE_P"], FLOAT, 0.0, 500.0, "pitch rate P [rad/s^2 per rad/s]"),
-        _spec("MC_PITCHRATE_I", gains["MC_PITCHRATE_I"], FLOAT, 0.0, 500.0, "pitch rate I [rad/s^2 per rad]"),
-        _spec("MC_PITCHRATE_D", gains["MC_PITCHRATE_D"], FLOAT, 0.0, 10.0, "pitch rate D [-]"),
-        _spec("MC_YAWRATE_P", gains["MC_YAWRATE_P"], FLOAT, 0.0, 500.0, "yaw rate P [rad/s^2 per rad/s]"),
-        _spec("MC_YAWRATE_I", gains["MC_YAWRATE_I"], FLOAT, 0.0, 500.0, "yaw rate I [rad/s^2 per rad]"),
+        _spec("MC_ROLLRATE_P", gains["MC_ROLLRATE_P"], FLOAT, 0.01, 5.0, "roll rate P [norm torque per rad/s]"),
+        _spec("MC_ROLLRATE_I", gains["MC_ROLLRATE_I"], FLOAT, 0.0, 10.0, "roll rate I [norm torque per rad]"),
+        _spec("MC_ROLLRATE_D", gains["MC_ROLLRATE_D"], FLOAT, 0.0, 0.1, "roll rate D [norm torque per rad/s^2]"),
+        _spec("MC_ROLLRATE_K", 1.0, FLOAT, 0.01, 5.0, "roll rate gain multiplier [-]"),
+        _spec("MC_RR_INT_LIM", 0.3, FLOAT, 0.0, 1.0, "roll rate integrator limit [norm torque]"),
+        _spec("MC_PITCHRATE_P", gains["MC_PITCHRATE_P"], FLOAT, 0.01, 5.0, "pitch rate P [norm torque per rad/s]"),
+        _spec("MC_PITCHRATE_I", gains["MC_PITCHRATE_I"], FLOAT, 0.0, 10.0, "pitch rate I [norm torque per rad]"),
+        _spec("MC_PITCHRATE_D", gains["MC_PITCHRATE_D"], FLOAT, 0.0, 0.1, "pitch rate D [norm torque per rad/s^2]"),
+        _spec("MC_PITCHRATE_K", 1.0, FLOAT, 0.01, 5.0, "pitch rate gain multiplier [-]"),
+        _spec("MC_PR_INT_LIM", 0.3, FLOAT, 0.0, 1.0, "pitch rate integrator limit [norm torque]"),
+        _spec("MC_YAWRATE_P", gains["MC_YAWRATE_P"], FLOAT, 0.0, 5.0, "yaw rate P [norm torque per rad/s]"),
+        _spec("MC_YAWRATE_I", gains["MC_YAWRATE_I"], FLOAT, 0.0, 10.0, "yaw rate I [norm torque per rad]"),
+        _spec("MC_YAWRATE_D", gains["MC_YAWRATE_D"], FLOAT, 0.0, 0.1, "yaw rate D [norm torque per rad/s^2]"),
+        _spec("MC_YAWRATE_K", 1.0, FLOAT, 0.01, 5.0, "yaw rate gain multiplier [-]"),
+        _spec("MC_YR_INT_LIM", 0.3, FLOAT, 0.0, 1.0, "yaw rate integrator limit [norm torque]"),
     ]
 
 
