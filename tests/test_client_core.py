@@ -150,3 +150,24 @@ def test_estimate_settled_waits_for_heading_convergence():
     for k in range(200):
         ok = moving.update(State(t=k * 0.01, x=0.1 * k * 0.01, vx=0.1))
     assert not ok and "position estimate still moving" in moving.why_not
+
+
+def test_growth_monitor_watches_v_where_there_is_one_and_labelled_error_norms_otherwise():
+    growing = [0.01 * math.exp(k * 0.01) for k in range(400)]
+    with_v = LyapunovGrowthMonitor(growth_time=2.0)
+    reasons = [with_v.update(k * 0.01, {"x": v}, {"position": 9.0}) for k, v in enumerate(growing)]
+    assert any(r and r.startswith("Lyapunov function grew for") for r in reasons)
+    without_v = LyapunovGrowthMonitor(growth_time=2.0)
+    reasons = [without_v.update(k * 0.01, {}, {"position": math.sqrt(2 * v)}) for k, v in enumerate(growing)]
+    tripped = next(r for r in reasons if r)
+    assert tripped.startswith("tracking error norm (position; the law has no Lyapunov function) grew for")
+    assert "Lyapunov function grew" not in tripped
+    # a law with neither reports nothing to watch
+    assert LyapunovGrowthMonitor().update(0.0, {}, {}) is None
+    # through the safety monitor, with the PX4 baseline's command
+    from offboard.control import make_controller
+    from offboard.model.params import load_params
+
+    command = make_controller("pid", load_params("x500")).update(0.0, State(z=2.0), ReferencePoint(position=(0, 0, 2)))
+    assert not command.lyapunov and set(command.error_norms) == {"position", "velocity", "attitude", "rates"}
+    assert _monitor().check(0.0, State(z=2.0), ReferencePoint(position=(0.0, 0.0, 2.0)), command) is None

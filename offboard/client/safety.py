@@ -27,15 +27,19 @@ def command_is_finite(command) -> bool:
 
 
 class LyapunovGrowthMonitor:
-    """Trips when the law's Lyapunov function keeps growing for ``growth_time`` seconds.
+    """Trips when the law's Lyapunov function (or, for a law without one, its tracking-error
+    norms) keeps growing for ``growth_time`` seconds.
 
-    The theory of each law (paper section 4) makes V non-increasing along closed-loop
-    trajectories; a V that grows without pause for seconds means the loop is not doing what
-    the proof assumes (saturation, a wrong frame, a broken vehicle). V is the sum of the
-    Command's per-channel values, sampled every ``sample_period`` (so one noisy step does not
-    reset the count); the monitor trips when every sample over ``growth_time`` was larger than
-    the one before, the total grew by at least ``min_ratio``, and V is above ``floor`` (near
-    zero V is all sensor noise).
+    Where the theory gives a Lyapunov function (the nonlinear laws of paper section 4:
+    ``Command.lyapunov``), V is non-increasing along the closed loop while nothing saturates;
+    a V that grows without pause for seconds means the loop is not doing what the proof
+    assumes (saturation, a wrong frame, a broken vehicle). A law without one (the PX4 baseline)
+    reports labelled error norms instead (``Command.error_norms``); no theory makes those
+    monotone, so the watch there is only a heuristic, and its message says which it was. The
+    value is the sum of the per-channel V (or half the sum of the squared norms), sampled every
+    ``sample_period`` (so one noisy step does not reset the count); the monitor trips when every
+    sample over ``growth_time`` was larger than the one before, the total grew by at least
+    ``min_ratio``, and it is above ``floor`` (near zero it is all sensor noise).
     """
 
     def __init__(self, growth_time: float = 2.0, sample_period: float = 0.1, min_ratio: float = 4.0,
@@ -51,13 +55,22 @@ class LyapunovGrowthMonitor:
         self._samples.clear()
         self._next_sample = -math.inf
 
-    def update(self, t: float, lyapunov: dict[str, float]) -> str | None:
-        if not lyapunov or t < self._next_sample:
+    def update(self, t: float, lyapunov: dict[str, float], error_norms: dict[str, float] | None = None) -> str | None:
+        if lyapunov:
+            label = "Lyapunov function"
+        elif error_norms:
+            label = f"tracking error norm ({', '.join(error_norms)}; the law has no Lyapunov function)"
+        else:
+            return None
+        if t < self._next_sample:
             return None
         self._next_sample = t + self.sample_period
-        value = float(sum(lyapunov.values()))
+        if lyapunov:
+            value = float(sum(lyapunov.values()))
+        else:
+            value = 0.5 * float(sum(v * v for v in error_norms.values()))
         if not math.isfinite(value):
-            return f"Lyapunov function is not finite ({value}) at t = {t:.2f} s"
+            return f"{label} is not finite ({value}) at t = {t:.2f} s"
         samples = self._samples
         if samples and value <= samples[-1][1]:
             samples.clear()  # growth interrupted
@@ -65,7 +78,7 @@ class LyapunovGrowthMonitor:
         t_first, v_first = samples[0]
         if (t - t_first >= self.growth_time and value > self.floor
                 and value >= self.min_ratio * max(v_first, 1e-12)):
-            return (f"Lyapunov function grew for {t - t_first:.1f} s without pause "
+            return (f"{label} grew for {t - t_first:.1f} s without pause "
                     f"({v_first:.3g} -> {value:.3g})")
         return None
 
@@ -127,7 +140,7 @@ class SafetyMonitor:
                         f"{math.degrees(self.limits.max_tilt):.1f} deg at t = {t:.2f} s")
         else:
             self._tilt_since = None
-        return self.lyapunov.update(t, command.lyapunov)
+        return self.lyapunov.update(t, command.lyapunov, getattr(command, "error_norms", None))
 
 
 class TickScheduler:
