@@ -1,0 +1,177 @@
+"""Mutation check of the flying code: flip each coupling sign, Euler-rate term and Lyapunov
+formula in turn and run the tests that should notice.
+
+    .venv/bin/python tools/mutation.py [--list] [--only NAME,...] [--tests FILE,...]
+
+Each mutant is one textual change of the code the laws fly (``offboard/model/inversion.py``,
+the laws' channels, the PX4 library); it is applied to a copy of the package in a temporary
+directory (the worktree is never touched), the tests run there (``pytest -x``, stopping at the
+first failure) and the mutant is *killed* when a test fails. Prints one line per mutant and the
+total; exit status 1 if any mutant survives or does not apply (its original text is gone: the
+list must follow the code).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+TESTS = ("tests/test_inversion.py", "tests/test_lyapunov.py", "tests/test_control_algebra.py",
+         "tests/test_px4_cascade.py")
+
+
+@dataclass(frozen=True)
+class Mutant:
+    name: str
+    path: str
+    original: str
+    mutated: str
+
+
+INVERSION = "offboard/model/inversion.py"
+MUTANTS = [
+    # rigid-body coupling of Euler's equation, and the cancelled damping (decoupled_inputs)
+    Mutant("coupling roll sign", INVERSION, "ixx * dp - (iyy - izz) * q * r", "ixx * dp + (iyy - izz) * q * r"),
+    Mutant("coupling pitch sign", INVERSION, "iyy * dq - (izz - ixx) * p * r", "iyy * dq + (izz - ixx) * p * r"),
+    Mutant("coupling yaw sign", INVERSION, "izz * dr - (ixx - iyy) * p * q", "izz * dr + (ixx - iyy) * p * q"),
+    Mutant("coupling roll inertias", INVERSION, "ixx * dp - (iyy - izz) * q * r", "ixx * dp - (izz - iyy) * q * r"),
+    Mutant("damping roll sign", INVERSION, "+ angular_damping * p,", "- angular_damping * p,"),
+    # gamma'' = T omega' + d: the Euler-rate terms of d
+    Mutant("d roll: theta' phi' tan", INVERSION, "roll_acc - (pitch_rate * roll_rate * tp + yaw_rate",
+           "roll_acc - (-pitch_rate * roll_rate * tp + yaw_rate"),
+    Mutant("d roll: psi' theta' / c", INVERSION, "+ yaw_rate * pitch_rate / cps)", "- yaw_rate * pitch_rate / cps)"),
+    Mutant("d pitch: psi' c phi'", INVERSION, "pitch_acc + yaw_rate * cp * roll_rate", "pitch_acc - yaw_rate * cp * roll_rate"),
+    Mutant("d yaw: theta' phi' / c", INVERSION, "yaw_acc - (pitch_rate * roll_rate / cps +",
+           "yaw_acc - (-pitch_rate * roll_rate / cps +"),
+    Mutant("d yaw: psi' tan theta'", INVERSION, "+ yaw_rate * tp * pitch_rate)", "- yaw_rate * tp * pitch_rate)"),
+    # omega' = T^-1 b
+    Mutant("T^-1 row 1", INVERSION, "dp = b_roll - sp * b_yaw", "dp = b_roll + sp * b_yaw"),
+    Mutant("T^-1 row 2", INVERSION, "dq = cr * b_pitch + sr * cp * b_yaw", "dq = cr * b_pitch - sr * cp * b_yaw"),
+    Mutant("T^-1 row 3", INVERSION, "dr = -sr * b_pitch + cr * cp * b_yaw", "dr = sr * b_pitch + cr * cp * b_yaw"),
+    # gamma' = T(gamma) omega, the measured Euler rates
+    Mutant("T row 1", INVERSION, "return p + a * sp / cp, q * cr - r * sr, a / cp",
+           "return p - a * sp / cp, q * cr - r * sr, a / cp"),
+    Mutant("T row 2", INVERSION, "return p + a * sp / cp, q * cr - r * sr, a / cp",
+           "return p + a * sp / cp, q * cr + r * sr, a / cp"),
+    Mutant("T common term", INVERSION, "a = q * sr + r * cr", "a = q * sr - r * cr"),
+    # thrust and tilt
+    Mutant("thrust over tilt", INVERSION, "thrust = mass * specific / tilt_cos", "thrust = mass * specific * tilt_cos"),
+    Mutant("tilt roll sign", INVERSION, "roll = math.asin(clamp(-f2 / u", "roll = math.asin(clamp(f2 / u"),
+    Mutant("desired rate: yaw into f1'", INVERSION, "d1 = g1 + yaw_rate * f2", "d1 = g1 - yaw_rate * f2"),
+    Mutant("desired rate: yaw into f2'", INVERSION, "d2 = g2 - yaw_rate * f1", "d2 = g2 + yaw_rate * f1"),
+    Mutant("model: R e3 x", INVERSION, "(cr * sp * cy + sr * sy) * k - kx * vx", "(cr * sp * cy - sr * sy) * k - kx * vx"),
+    # Lyapunov functions
+    Mutant("V backstepping: no integral term", "offboard/control/backstepping.py",
+           "        return u, u_dot, correction, 0.5 * (e * e + lam * chi * chi + e2 * e2)",
+           "        return u, u_dot, correction, 0.5 * (e * e + e2 * e2)"),
+    Mutant("V backstepping: e' for e2", "offboard/control/backstepping.py",
+           "        return u, u_dot, correction, 0.5 * (e * e + lam * chi * chi + e2 * e2)",
+           "        return u, u_dot, correction, 0.5 * (e * e + lam * chi * chi + e_dot * e_dot)"),
+    Mutant("backstepping default form", "offboard/control/backstepping.py",
+           'form: Literal["bouabdallah", "paper"] = Field(\n        "bouabdallah",',
+           'form: Literal["bouabdallah", "paper"] = Field(\n        "paper",'),
+    Mutant("V sliding mode: s^2", "offboard/control/sliding_mode.py", "return u, u_dot, ce, 0.5 * s * s",
+           "return u, u_dot, ce, s * s"),
+    Mutant("V sliding mode: c e only", "offboard/control/sliding_mode.py", "return u, u_dot, ce, 0.5 * s * s",
+           "return u, u_dot, ce, 0.5 * ce * ce"),
+    Mutant("V LQI: diagonal", "offboard/control/feedback_linearization.py",
+           "v = 0.5 * (p00 * xi * xi + p11 * e * e + p22 * e_dot * e_dot + p01 * xi * e + p02 * xi * e_dot + p12 * e * e_dot)",
+           "v = 0.5 * (p00 * xi * xi + p11 * e * e + p22 * e_dot * e_dot)"),
+    Mutant("V LQI: cross terms once", "offboard/control/feedback_linearization.py",
+           "2 * p[0, 1], 2 * p[0, 2], 2 * p[1, 2]", "p[0, 1], p[0, 2], p[1, 2]"),
+    # the PX4 library
+    Mutant("PX4 yaw gain compensation", "offboard/control/px4_cascade.py",
+           "            kz = kz / self.yaw_weight", "            kz = kz"),
+    Mutant("PX4 yaw feed-forward axis", "offboard/control/px4_cascade.py",
+           "rate_x += 2.0 * (qx * qz - qw * qy) * yawspeed", "rate_x += 2.0 * (qx * qz + qw * qy) * yawspeed"),
+    Mutant("PX4 allocation scale", "offboard/control/px4_cascade.py", "/ (n / 2.0))", "/ n)"),
+]
+
+
+def apply(mutant: Mutant, tree: Path) -> bool:
+    path = tree / mutant.path
+    text = path.read_text()
+    if text.count(mutant.original) != 1:
+        return False
+    path.write_text(text.replace(mutant.original, mutant.mutated))
+    return True
+
+
+def restore(mutant: Mutant, tree: Path) -> None:
+    shutil.copy2(ROOT / mutant.path, tree / mutant.path)
+    # the mutant's compiled kernels must not be reused for the original source
+    cache = (tree / mutant.path).parent / "__pycache__"
+    stem = Path(mutant.path).stem
+    for stale in list(cache.glob(f"{stem}.*.nbi")) + list(cache.glob(f"{stem}.*.nbc")):
+        stale.unlink()
+
+
+def run_tests(tree: Path, tests) -> tuple[bool, str]:
+    environment = dict(os.environ, PYTHONPATH=str(tree), PYTHONDONTWRITEBYTECODE="1")
+    result = subprocess.run(
+        [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "--no-header", *tests],
+        cwd=tree, env=environment, capture_output=True, text=True, timeout=900,
+    )
+    lines = [line for line in result.stdout.splitlines() if line.startswith("FAILED") or line.startswith("ERROR")]
+    return result.returncode == 0, (lines[0] if lines else result.stdout.strip().splitlines()[-1:][0] if result.stdout.strip() else "")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--list", action="store_true", help="list the mutants and exit")
+    parser.add_argument("--only", help="comma-separated mutant names (default: all)")
+    parser.add_argument("--tests", default=",".join(TESTS), help="comma-separated test files")
+    args = parser.parse_args(argv)
+    mutants = MUTANTS
+    if args.only:
+        wanted = {name.strip() for name in args.only.split(",")}
+        mutants = [m for m in MUTANTS if m.name in wanted]
+    if args.list:
+        for m in mutants:
+            print(f"{m.name:36s} {m.path}")
+        return 0
+    tests = [t for t in args.tests.split(",") if t]
+    started = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="mutation-") as tmp:
+        tree = Path(tmp)
+        for name in ("offboard", "mixers", "missions", "tests", "tools", "pyproject.toml"):
+            source = ROOT / name
+            if source.is_dir():
+                shutil.copytree(source, tree / name, copy_function=shutil.copy2,
+                                ignore=shutil.ignore_patterns("*.pyc"))
+            else:
+                shutil.copy2(source, tree / name)
+        clean, summary = run_tests(tree, tests)
+        if not clean:
+            print(f"the tests fail without a mutant: {summary}")
+            return 1
+        killed, problems = 0, 0
+        for mutant in mutants:
+            if not apply(mutant, tree):
+                print(f"{'NOT FOUND':10s} {mutant.name} ({mutant.path}: the original text is not there once)")
+                problems += 1
+                continue
+            try:
+                passed, summary = run_tests(tree, tests)
+            finally:
+                restore(mutant, tree)
+            if passed:
+                print(f"{'SURVIVED':10s} {mutant.name}", flush=True)
+                problems += 1
+            else:
+                killed += 1
+                print(f"{'killed':10s} {mutant.name:36s} {summary}", flush=True)
+    print(f"{killed} / {len(mutants)} mutants killed ({time.perf_counter() - started:.0f} s)")
+    return 0 if problems == 0 else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
