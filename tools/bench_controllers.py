@@ -2,7 +2,8 @@
 
     .venv/bin/python tools/bench_controllers.py [--timing-only] [--robustness] [--laws a,b] [--vehicle x500]
 
-Prints, per law: the median and p99 cost of one ``update()`` (position + attitude) in us;
+Prints, per law: the median and p99 cost of one ``update()`` (position + attitude, with the
+law's defaults: the nonlinear laws' force estimator and every law's feasibility step) in us;
 the position RMSE on the figure-8 (x = 2 sin(2 pi t/8), y = sin(4 pi t/8), z = 2 m, two
 periods) and on the circle (radius 2 m, period 6 s, z = 2 m, two laps) with ideal state
 feedback, 1 kHz physics and control at 250 Hz; and the robustness run (+30 % mass, +20 %

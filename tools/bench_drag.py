@@ -1,6 +1,6 @@
 """Benchmark: figure-8 with aerodynamic drag the controller is or is not told about.
 
-    .venv/bin/python tools/bench_drag.py [--laws a,b] [--drag 0.5] [--noise] [--seed 0]
+    .venv/bin/python tools/bench_drag.py [--laws a,b] [--drag 0.5] [--noise] [--rate HZ] [--seed 0]
 
 The bundled ``figure8`` mission flown by ``offboard.sim.simulate`` on the x500 (take-off,
 hover, lead-in, two periods of the figure-8, land), with a plant whose linear drag is
@@ -15,7 +15,8 @@ period, x and y) and its error against the plant's. Cases:
 
 Targets (issue 9): RMSE <= 1 cm with unknown drag for the best law and the drag learnt to
 within 10 %; <= 2 cm with the heavier plant as well. ``--noise`` adds
-``--noise-position``/``--noise-velocity`` sensor noise to what the law sees.
+``--noise-position``/``--noise-velocity`` sensor noise to what the law sees (default: a PX4
+EKF's few centimetres and ~5 cm/s), ``--rate`` sets the control (telemetry) rate.
 """
 
 from __future__ import annotations
@@ -62,13 +63,15 @@ def main() -> None:
     parser.add_argument("--noise", action="store_true", help="sensor noise on what the law sees")
     parser.add_argument("--noise-position", type=float, default=0.02, help="[m] (with --noise)")
     parser.add_argument("--noise-velocity", type=float, default=0.05, help="[m/s] (with --noise)")
+    parser.add_argument("--rate", type=float, default=None, help="control rate [Hz] (default: the mission's)")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     mission = load_mission("figure8")
     noise = SensorNoise(position=args.noise_position, velocity=args.noise_velocity) if args.noise else None
     period = 8.0  # the bundled figure8's period [s]
     print(f"figure8 mission on {mission.vehicle.name}, plant drag {args.drag} N/(m/s) per axis"
-          + (f", sensor noise {noise.position} m / {noise.velocity} m/s" if noise else ""))
+          + (f", sensor noise {noise.position} m / {noise.velocity} m/s" if noise else "")
+          + (f", control at {args.rate:g} Hz" if args.rate else ""))
     print(f"{'law':<24s} {'case':<24s} {'RMSE [cm]':>10s} {'drag learnt':>12s} {'error':>7s}")
     for law in args.laws.split(","):
         for label, changes, plant, gains in cases(mission, args.drag):
@@ -76,7 +79,7 @@ def main() -> None:
                 {"vehicle": changes["vehicle"]} if "vehicle" in changes else {}))
             if law == "pid" and gains:
                 continue  # the baseline has no estimator to switch off
-            log = simulate(flown, plant_params=plant, sensor_noise=noise, seed=args.seed)
+            log = simulate(flown, plant_params=plant, sensor_noise=noise, seed=args.seed, control_rate_hz=args.rate)
             stats = log.summary()["segments"]["figure8"]
             drag = learned_drag(log, "figure8", period)
             learnt = f"{drag:12.3f}" if math.isfinite(drag) else f"{'-':>12s}"
