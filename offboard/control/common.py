@@ -25,14 +25,7 @@ from offboard.model import inversion
 # T(gamma)^-1 needs no clamp (it has no division): the plain frames function serves the laws
 from offboard.model.frames import euler_rates_to_body_rates as body_rates_from_euler_rates
 from offboard.model.frames import wrap_angle
-from offboard.model.inversion import (  # noqa: F401  (the laws' and tests' names for them)
-    MIN_COS_PITCH,
-    attitude_from_acceleration,
-    clamp,
-    decoupled_inputs,
-    euler_rates,
-    safe_cos,
-)
+from offboard.model.inversion import attitude_from_acceleration, decoupled_inputs, euler_rates
 
 
 
@@ -147,16 +140,6 @@ class TorqueMap:
         _, tx, ty, tz = decoupled_inputs(1.0, self.ixx, self.iyy, self.izz, 0.0, roll, pitch, p, q, r, roll_rate,
                                          pitch_rate, yaw_rate, -1.0, 0.0, roll_acc, pitch_acc, yaw_acc, 0.0, 0.0)
         return tx, ty, tz
-
-
-def torque_authority(params) -> tuple[float, float, float]:
-    """Largest body torque about x, y, z the rotors can give with half of them at full thrust
-    and half off [N m] (for normalising, and for bounding commands)."""
-    f_max = params.rotor_thrust_max
-    tx = 0.5 * f_max * sum(abs(rotor.y) for rotor in params.rotors)
-    ty = 0.5 * f_max * sum(abs(rotor.x) for rotor in params.rotors)
-    tz = 0.5 * f_max * params.moment_constant * len(params.rotors)
-    return tx, ty, tz
 
 
 class StepClock:
