@@ -8,7 +8,9 @@ hover, lead-in, two periods of the figure-8, land), with a plant whose linear dr
 segment and, with the online estimator, the drag it learnt (mean over the segment's last
 period, x and y) and its error against the plant's. Cases:
 
-- ``known drag``: the controller's nominal vehicle has the plant's drag;
+- ``known, no estimator``: the controller's nominal vehicle has the plant's drag, and it
+  learns nothing;
+- ``known drag``: the same with the law's default estimator;
 - ``unknown, no estimator``: the controller assumes no drag and learns nothing;
 - ``unknown drag``: the controller assumes no drag; the law's default estimator learns it;
 - ``unknown +30% m +20% I``: the same on a plant 30 % heavier with 20 % more inertia.
@@ -29,17 +31,19 @@ import numpy as np
 
 from bench_controllers import heavy_variant  # tools/ is on sys.path when this script runs
 from missions import load_mission
+from offboard.model.params import load_params
 from offboard.sim import SensorNoise, simulate
 
 LAWS = ("backstepping", "sliding_mode", "feedback_linearization", "pid")
 
 
 def cases(mission, drag: float):
-    nominal = mission.vehicle
+    nominal = mission.vehicle.with_changes(linear_drag=0.0)  # what the law believes
     told = nominal.with_changes(linear_drag=drag)
     plant = nominal.with_changes(linear_drag=drag)
     heavy = heavy_variant(nominal).with_changes(linear_drag=drag)
     return [
+        ("known, no estimator", {"vehicle": told}, plant, {"estimator": {"enabled": False}}),
         ("known drag", {"vehicle": told}, plant, {}),
         ("unknown, no estimator", {}, plant, {"estimator": {"enabled": False}}),
         ("unknown drag", {}, plant, {}),
@@ -63,10 +67,13 @@ def main() -> None:
     parser.add_argument("--noise", action="store_true", help="sensor noise on what the law sees")
     parser.add_argument("--noise-position", type=float, default=0.02, help="[m] (with --noise)")
     parser.add_argument("--noise-velocity", type=float, default=0.05, help="[m/s] (with --noise)")
+    parser.add_argument("--vehicle", default=None, help="vehicle preset (default: the mission's, x500)")
     parser.add_argument("--rate", type=float, default=None, help="control rate [Hz] (default: the mission's)")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     mission = load_mission("figure8")
+    if args.vehicle:
+        mission = mission.replace(vehicle=load_params(args.vehicle), vehicle_name=args.vehicle)
     noise = SensorNoise(position=args.noise_position, velocity=args.noise_velocity) if args.noise else None
     period = 8.0  # the bundled figure8's period [s]
     print(f"figure8 mission on {mission.vehicle.name}, plant drag {args.drag} N/(m/s) per axis"
@@ -75,8 +82,8 @@ def main() -> None:
     print(f"{'law':<24s} {'case':<24s} {'RMSE [cm]':>10s} {'drag learnt':>12s} {'error':>7s}")
     for law in args.laws.split(","):
         for label, changes, plant, gains in cases(mission, args.drag):
-            flown = mission.replace(controller=law, gains=gains if law != "pid" else {}, **(
-                {"vehicle": changes["vehicle"]} if "vehicle" in changes else {}))
+            flown = mission.replace(controller=law, gains=gains if law != "pid" else {},
+                                    vehicle=changes.get("vehicle", mission.vehicle.with_changes(linear_drag=0.0)))
             if law == "pid" and gains:
                 continue  # the baseline has no estimator to switch off
             log = simulate(flown, plant_params=plant, sensor_noise=noise, seed=args.seed, control_rate_hz=args.rate)
