@@ -168,6 +168,7 @@ def simulate(
     except InputError as error:
         raise InputError(f"{mission.source}: controller / gains: {error}") from None
     law.reset()
+    hold_estimates = getattr(law, "hold_estimates", None)
     nominal = mission.vehicle
     plant = plant_params or nominal
     mixer = mixer_for(nominal)
@@ -214,8 +215,11 @@ def simulate(
             diverged = f"t = {t:.3f} s: {error}"
             break
         log.record(t, segment, state, reference, command, motors)
-        if segment == "land" and touchdown.update(t, seen, reference, command.thrust, None):
-            break  # on the ground: the flight ends as the offboard client ends it
+        if segment == "land":
+            if hold_estimates is not None:
+                hold_estimates(True)  # as the offboard client does: contact is not in the model
+            if touchdown.update(t, seen, reference, command.thrust, None):
+                break  # on the ground: the flight ends as the offboard client ends it
         if abs(state.x) + abs(state.y) + abs(state.z) > 1e3 or not math.isfinite(state.x + state.roll + state.p):
             diverged = f"t = {t:.3f} s: state left the flight volume or is not finite"
             break

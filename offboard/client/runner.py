@@ -122,6 +122,7 @@ class OffboardClient:
         tau = self.options.velocity_time_constant
         self.velocity_filter = ConsistentVelocity(tau) if tau else None
         self.flies_reference = self.setpoint_mode == "position"  # PX4's position controller flies
+        self._hold_estimates = getattr(controller, "hold_estimates", None)
         self.on_notice = on_notice
         self.settled = EstimateSettled()
         self.flight_log = flight_log  # offboard.log.FlightLogWriter (record per control step) or None
@@ -453,6 +454,8 @@ class OffboardClient:
                     self._trip = reason
                     return
                 if segment == "land":
+                    if self._hold_estimates is not None:
+                        self._hold_estimates(True)
                     thrust = None if self.flies_reference else command.thrust
                     self.touchdown.update(state.t, state, reference, thrust, self.status.on_ground)
                 if self.flies_reference:

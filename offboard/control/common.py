@@ -243,6 +243,12 @@ class CascadeLaw:
         if self.estimator is not None:
             self.estimator.reset()
 
+    def hold_estimates(self, hold: bool) -> None:
+        """Keep the online estimates as they are (True) or learn again (False): the flight holds
+        them while landing, where ground contact is a force the estimator's model does not have."""
+        if self.estimator is not None:
+            self.estimator.held_still = hold
+
     def update(self, t, state, reference):
         dt = self.clock.tick(t)
         g = self.gravity

@@ -199,7 +199,7 @@ class ForceEstimator:
     """
 
     __slots__ = ("params", "gains", "_state", "_theta", "_covariance", "_limits", "_initial", "_spread", "_motors",
-                 "_speeds", "_held", "_hover")
+                 "_speeds", "_held", "_hover", "held_still")
 
     def __init__(self, params, gains: EstimatorGains | None = None):
         self.params = params
@@ -222,12 +222,16 @@ class ForceEstimator:
         self._limits = np.array([0.5 * mass, 2.0 * mass, params.linear_drag + g.max_drag * mass,
                                  g.max_force_ratio * weight])
         self._theta = self._initial.copy()
+        # True: the estimates are kept as they are (the landing: ground contact is a force the
+        # model does not have, and learning it would make the vehicle "lighter")
+        self.held_still = False
         self.reset()
         self.update(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # compile now, not mid-flight
         self.reset()
 
     def reset(self) -> None:
-        """Back to the nominal values; the motors modelled at the hover commands' speed."""
+        """Back to the nominal values, learning again; the motors modelled at the hover commands' speed."""
+        self.held_still = False
         self._state[:12] = 0.0
         self._theta[:] = self._initial
         self._covariance[:] = np.diag(self._spread)
@@ -239,6 +243,8 @@ class ForceEstimator:
         self._held[:] = commands
 
     def update(self, dt, roll, pitch, yaw, vx, vy, vz):
+        if self.held_still:
+            return tuple(self._theta.tolist())
         _update(self._state, self._theta, self._covariance, self._spread, self._limits, self._motors, self._speeds,
                 self._held, dt, roll, pitch, yaw, vx, vy, vz)
         return tuple(self._theta.tolist())
