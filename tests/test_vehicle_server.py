@@ -526,7 +526,7 @@ def test_random_well_formed_messages_never_break_the_vehicle():
         crc.accumulate(payload)
         crc.accumulate(bytes((cls.crc_extra,)))
         frame = header + payload + crc.crc.to_bytes(2, "little")
-        server._datagram(link, ("127.0.0.1", 9), frame)
+        server.receive_datagram(link, ("127.0.0.1", 9), frame)
         server.advance(0.004)
         s = server.vehicle.state
         assert all(math.isfinite(v) for v in (s.x, s.y, s.z, s.vx, s.vy, s.vz, s.roll, s.pitch, s.yaw)), cls

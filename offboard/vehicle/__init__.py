@@ -5,7 +5,9 @@
 * ``simulation.SimulatedVehicle``: the autopilot and ``offboard.model.dynamics.Quadrotor``
   stepped together (1 kHz physics, 250 Hz control).
 * ``server.VehicleServer`` / ``server.VehicleConfig``: MAVLink 2 over UDP, PX4 on the wire
-  (see its docstring for links, time, setpoint semantics).
+  (links, time, lifecycle), with ``links`` (sockets, parsing, dispatch), ``commands``,
+  ``param_protocol``, ``setpoint_decoding`` (setpoint semantics on the wire), ``telemetry``
+  and ``telemetry_schedule``.
 """
 
 from offboard.vehicle.autopilot import Autopilot, Event, LandedState, Result

@@ -211,8 +211,14 @@ class Autopilot:
         )
 
     # ------------------------------------------------------------------ status
-    def _event(self, kind: str, text: str, severity: int = 6) -> None:
+    def report(self, kind: str, text: str, severity: int = 6) -> None:
+        """Queue an ``Event`` (the server sends it as STATUSTEXT and prints it)."""
         self.events.append(Event(self.t, kind, text, severity))
+
+    def observe(self, state: State) -> None:
+        """The vehicle's state outside ``step`` (at start, after a reset): hold points, arming
+        and mode changes take the position from it."""
+        self._last_state = state
 
     def sensor_healthy(self, sensor: str) -> bool:
         return sensor not in self.failed_sensors
@@ -265,7 +271,7 @@ class Autopilot:
             return ACCEPTED
         reason = self.arming_check()
         if reason is not None and not (force and not self.terminated):
-            self._event("denied", f"Arming denied: {reason}", 4)
+            self.report("denied", f"Arming denied: {reason}", 4)
             return Outcome(Result.DENIED, reason)
         self.armed = True
         self.armed_at = self.t
@@ -277,18 +283,18 @@ class Autopilot:
         self._hold_yaw = s.yaw
         if self.nav_state is NavState.TAKEOFF:
             self._start_takeoff(None)
-        self._event("armed", "Armed")
+        self.report("armed", "Armed")
         return ACCEPTED
 
     def disarm(self, force: bool = False, reason: str = "commanded") -> Outcome:
         if not self.armed:
             return ACCEPTED
         if not self.landed and not force:
-            self._event("denied", "Disarming denied: not landed", 4)
+            self.report("denied", "Disarming denied: not landed", 4)
             return Outcome(Result.DENIED, "not landed")
         self.armed = False
         self.failsafe = None
-        self._event("disarmed", f"Disarmed ({reason})")
+        self.report("disarmed", f"Disarmed ({reason})")
         return ACCEPTED
 
     def set_mode(self, state: NavState) -> Outcome:
@@ -298,7 +304,7 @@ class Autopilot:
         if state is NavState.TERMINATION:
             return Outcome(Result.DENIED, "use DO_FLIGHTTERMINATION")
         if state is NavState.OFFBOARD and not self.offboard_signal_ok():
-            self._event("denied", "Switching to OFFBOARD denied: no offboard setpoints", 4)
+            self.report("denied", "Switching to OFFBOARD denied: no offboard setpoints", 4)
             return Outcome(Result.TEMPORARILY_REJECTED, "no offboard setpoints")
         if not self.position_valid and state is not NavState.OFFBOARD:
             return Outcome(Result.DENIED, "no valid position")
@@ -340,7 +346,7 @@ class Autopilot:
         if not self.terminated:
             self.terminated = True
             self._switch(NavState.TERMINATION)
-            self._event("failsafe", "Flight termination active", 2)
+            self.report("failsafe", "Flight termination active", 2)
         return ACCEPTED
 
     def inject_failure(self, sensor: str, failed: bool = True) -> Outcome:
@@ -350,7 +356,7 @@ class Autopilot:
             self.failed_sensors.add(sensor)
         else:
             self.failed_sensors.discard(sensor)
-        self._event("info", f"Failure injected: {sensor} {'off' if failed else 'ok'}", 4)
+        self.report("info", f"Failure injected: {sensor} {'off' if failed else 'ok'}", 4)
         return ACCEPTED
 
     def manual_input(self, pitch: float, roll: float, throttle: float, yaw: float) -> None:
@@ -424,7 +430,7 @@ class Autopilot:
             self.position_control.integral[1] = 0.0
             previous = self.nav_state
             self.nav_state = state
-            self._event("mode", f"Mode {previous.px4_name} -> {state.px4_name}")
+            self.report("mode", f"Mode {previous.px4_name} -> {state.px4_name}")
 
     def _start_takeoff(self, altitude: float | None) -> None:
         s = self._last_state
@@ -437,7 +443,7 @@ class Autopilot:
     def _failsafe_offboard_loss(self) -> None:
         action = int(self._p["COM_OBL_RC_ACT"])
         self.failsafe = "offboard signal lost"
-        self._event("failsafe", f"Failsafe: offboard signal lost, action {_OBL_ACTIONS.get(action, 'position')}", 2)
+        self.report("failsafe", f"Failsafe: offboard signal lost, action {_OBL_ACTIONS.get(action, 'position')}", 2)
         if action == 3:
             self._switch(NavState.RTL)
         elif action == 4:
@@ -460,7 +466,7 @@ class Autopilot:
                 self.landed = False
                 self._landed_candidate_since = None
                 self.took_off_since_arming = True
-                self._event("takeoff", "Takeoff detected")
+                self.report("takeoff", "Takeoff detected")
             return
         speed = math.sqrt(s.vx * s.vx + s.vy * s.vy + s.vz * s.vz)
         rotation = math.sqrt(s.p * s.p + s.q * s.q + s.r * s.r)
@@ -479,7 +485,7 @@ class Autopilot:
                 self.landed = True
                 self.landed_since = self.t
                 self._reset_position_control()
-                self._event("landed", "Landing detected")
+                self.report("landed", "Landing detected")
         else:
             self._landed_candidate_since = None
 

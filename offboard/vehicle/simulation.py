@@ -46,7 +46,7 @@ class SimulatedVehicle:
         self.autopilot = Autopilot(params, parameters, control_rate_hz)
         self.physics_steps = 0
         self.state: State = self.quadrotor.state
-        self.autopilot._last_state = self.state
+        self.autopilot.observe(self.state)
 
     @property
     def t(self) -> float:

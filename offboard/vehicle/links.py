@@ -1,0 +1,164 @@
+"""The mock vehicle's transport and dispatch: UDP links, per-peer MAVLink parsing, and the table
+that sends each message type to its handler.
+
+Like PX4 SITL the vehicle has up to two links, each a UDP socket bound to a local port and
+sending to a default peer (the API link to 127.0.0.1:14540, the GCS link to 127.0.0.1:14550).
+Every peer that sends a valid MAVLink message to a link's local port becomes a peer of that
+link: telemetry goes to all of them, replies to the one who asked.
+
+Bad input -- garbage, truncated frames, bad CRCs, unknown message ids, messages the vehicle
+does not handle -- is dropped and counted in ``stats``; a handler that raises is counted and
+the next datagram is served as if nothing happened.
+"""
+
+from __future__ import annotations
+
+import socket
+from collections import Counter
+from typing import Callable
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from offboard.errors import InputError
+from offboard.mavlink_datagram import parse_datagram
+
+MAX_PEERS_PER_LINK = 16
+Address = tuple[str, int]
+Handler = Callable[["Link", Address, object], None]
+
+
+class Link:
+    """One UDP socket with its default peer and the peers that have spoken to it."""
+
+    def __init__(self, name: str, sock: socket.socket, default_peer: Address):
+        self.name = name
+        self.sock = sock
+        self.default_peer = default_peer
+        self.peers: list[Address] = [default_peer]
+
+    def add_peer(self, address: Address) -> None:
+        if address not in self.peers and len(self.peers) < MAX_PEERS_PER_LINK:
+            self.peers.append(address)
+
+    @property
+    def local_port(self) -> int:
+        return self.sock.getsockname()[1]
+
+
+def open_link(name: str, bind_address: str, bind_port: int, default_peer: Address) -> Link:
+    """A non-blocking UDP link bound to ``bind_address:bind_port`` (0: any free port)."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.bind((bind_address, bind_port))
+    except OSError as error:
+        sock.close()
+        raise InputError(f"{name} link: cannot bind {bind_address}:{bind_port}: {error.strerror}") from None
+    sock.setblocking(False)
+    return Link(name, sock, default_peer)
+
+
+class Transport:
+    """The links, their parsers and the dispatch table.
+
+    ``dispatch[message type]`` is called as ``handler(link, peer, message)`` for every valid
+    message that is not the vehicle's own echo; ``guard`` (a context manager, the server's lock)
+    is held around each call.
+    """
+
+    def __init__(self, system_id: int, component_id: int, stats: Counter, guard) -> None:
+        self.system_id = system_id
+        self.component_id = component_id
+        self.stats = stats
+        self.guard = guard
+        self.links: list[Link] = []
+        self.dispatch: dict[str, Handler] = {}
+        self.last_handler_error = ""
+        self._parsers: dict[tuple, mavlink.MAVLink] = {}
+
+    def link(self, name: str) -> Link | None:
+        return next((link for link in self.links if link.name == name), None)
+
+    def close(self) -> None:
+        for link in self.links:
+            try:
+                link.sock.close()
+            except OSError:
+                pass
+        self.links = []
+
+    # ---- sending
+    def broadcast(self, data: bytes) -> None:
+        """Send a packed frame to every peer of every link."""
+        for link in self.links:
+            for peer in link.peers:
+                try:
+                    link.sock.sendto(data, peer)
+                except OSError:
+                    self.stats["send_errors"] += 1
+        self.stats["sent"] += 1
+
+    def reply(self, link: Link, peer: Address, data: bytes) -> None:
+        try:
+            link.sock.sendto(data, peer)
+        except OSError:
+            self.stats["send_errors"] += 1
+
+    # ---- receiving
+    def poll(self) -> int:
+        """Handle every datagram waiting on the links; returns how many."""
+        count = 0
+        for link in list(self.links):
+            while True:
+                try:
+                    data, peer = link.sock.recvfrom(65535)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    self.stats["receive_errors"] += 1
+                    break
+                count += 1
+                self.receive(link, peer, data)
+        return count
+
+    def _parser(self, link: Link, peer: Address) -> mavlink.MAVLink:
+        key = (link.name, peer)
+        parser = self._parsers.get(key)
+        if parser is None:
+            if len(self._parsers) >= 4 * MAX_PEERS_PER_LINK:
+                self._parsers.clear()
+            parser = mavlink.MAVLink(None, srcSystem=self.system_id, srcComponent=self.component_id)
+            parser.robust_parsing = True
+            self._parsers[key] = parser
+        return parser
+
+    def receive(self, link: Link, peer: Address, data: bytes) -> None:
+        """One datagram from ``peer`` on ``link``: parse it and dispatch every message in it."""
+        stats = self.stats
+        stats["datagrams"] += 1
+        messages, raised, truncated = parse_datagram(self._parser(link, peer), data)
+        if raised:
+            stats["bad_data"] += 1
+        if truncated:  # dropped: a frame never spans datagrams
+            stats["truncated"] += 1
+        for message in messages:
+            kind = message.get_type()
+            if kind == "BAD_DATA":
+                stats["bad_data"] += 1
+                continue
+            if kind.startswith("UNKNOWN"):
+                stats["unknown_message"] += 1
+                continue
+            if message.get_srcSystem() == self.system_id and message.get_srcComponent() == self.component_id:
+                continue  # our own echo
+            link.add_peer(peer)
+            stats["messages"] += 1
+            handler = self.dispatch.get(kind)
+            if handler is None:
+                stats["ignored_" + kind.lower()] += 1
+                continue
+            try:
+                with self.guard:
+                    handler(link, peer, message)
+            except Exception as error:  # a handler bug must not take the vehicle down
+                stats["handler_errors"] += 1
+                self.last_handler_error = f"{kind}: {error!r}"
