@@ -93,9 +93,9 @@ def test_fly_mission_lands_and_disarms(tmp_path, mission, law, setpoint, rmse_bo
 class Vehicle:
     """An external mock vehicle and an observer peer on its API link."""
 
-    def __init__(self, tmp_path: Path, client_port: int, params: tuple[str, ...] = ()):
+    def __init__(self, tmp_path: Path, client_port: int, params: tuple[str, ...] = (), speed: float = SPEED):
         self.port = _free_port()
-        command = CLI + ["vehicle", "--speed", str(SPEED), "--api-port", str(client_port),
+        command = CLI + ["vehicle", "--speed", str(speed), "--api-port", str(client_port),
                          "--api-bind-port", str(self.port), "--gcs-port", "0"]
         for p in params:
             command += ["--param", p]
@@ -181,9 +181,9 @@ def _start_fly(log_dir: Path, client_port: int | None, mission: str = "hover", u
 def external(tmp_path):
     vehicles = []
 
-    def make(params=()):
+    def make(params=(), speed=SPEED):
         port = _free_port()
-        vehicle = Vehicle(tmp_path, port, params)
+        vehicle = Vehicle(tmp_path, port, params, speed)
         vehicles.append(vehicle)
         return vehicle, port
 
@@ -204,6 +204,18 @@ def _wait_flying(vehicle, fly, seconds: float = 1.0, timeout: float = 90.0) -> N
 def _finish(fly, timeout: float = 60.0) -> tuple[int, str]:
     _, err = fly.communicate(timeout=timeout)
     return fly.returncode, err
+
+
+def test_three_flights_against_one_running_vehicle(tmp_path, external):
+    vehicle, port = external(speed=4.0)
+    for flight in range(3):
+        log_dir = tmp_path / f"flight{flight}"
+        fly = _start_fly(log_dir, port)
+        rc, err = _finish(fly, 120)
+        assert rc == 0 and "fly: done" in err, f"flight {flight + 1}: {err[-2000:]}"
+        _assert_complete_log(log_dir, "done")
+        # disarmed in OFFBOARD with nobody streaming: the vehicle holds, armable for the next one
+        assert vehicle.wait(lambda: vehicle.mode == "AUTO.LOITER" and not vehicle.armed, 10), vehicle.mode
 
 
 def test_vehicle_failsafe_ends_in_hold(tmp_path, external):

@@ -345,3 +345,61 @@ def test_a_diverged_simulation_becomes_a_crash_not_an_exception():
     assert any("crash" in e.text for e in v.autopilot.events)
     v.run(0.5)  # and it goes on
     assert math.isfinite(v.state.z)
+
+
+def _offboard_flight_to_touchdown(v):
+    """Stream, OFFBOARD, arm, climb to 1 m, descend, touch down; returns the setpoint used."""
+    ap = v.autopilot
+    up = PositionSetpoint(position=(0.0, 0.0, 1.0))
+    fly_with(v, up, 0.2)
+    ap.arm()
+    assert ap.set_mode(NavState.OFFBOARD).result is Result.ACCEPTED
+    fly_with(v, up, 4.0)
+    assert v.state.z > 0.8
+    down = PositionSetpoint(velocity=(0.0, 0.0, -0.5))
+    for _ in range(int(round(12.0 / v.control_dt))):
+        v.tick(down)
+        if ap.landed:
+            break
+    assert ap.landed and ap.nav_state is NavState.OFFBOARD
+    return down
+
+
+def test_after_an_offboard_flight_the_vehicle_holds_and_arms_again():
+    v = vehicle()
+    ap = v.autopilot
+    down = _offboard_flight_to_touchdown(v)
+    fly_with(v, down, 0.5)
+    assert ap.disarm().result is Result.ACCEPTED
+    # setpoints still flowing: OFFBOARD stays, and the vehicle may be armed again in it
+    fly_with(v, down, 0.5)
+    assert ap.nav_state is NavState.OFFBOARD and ap.armable
+    # the stream stops: within COM_OF_LOSS_T the vehicle holds, armable, and no failsafe
+    stopped = v.t
+    while ap.nav_state is NavState.OFFBOARD and v.t < stopped + 3.0:
+        v.tick()
+    assert ap.nav_state is NavState.LOITER
+    assert v.t - stopped <= ap.parameters["COM_OF_LOSS_T"] + 0.1
+    assert ap.failsafe is None and ap.system_status is SystemStatus.STANDBY
+    assert ap.armable and ap.arm().result is Result.ACCEPTED
+
+
+def test_disarming_after_auto_land_returns_to_the_last_armable_user_mode():
+    v = vehicle()
+    ap = v.autopilot
+    assert ap.set_mode(NavState.POSCTL).result is Result.ACCEPTED
+    ap.arm()
+    ap.takeoff()
+    v.run(6.0)
+    ap.land()
+    v.run(8.0)  # lands, then auto-disarms after COM_DISARM_LAND
+    assert not ap.armed
+    assert ap.nav_state is NavState.POSCTL  # not AUTO.LAND, which forbids arming
+    assert ap.armable
+    # AUTO.RTL and AUTO.TAKEOFF are never where a disarm leaves the vehicle either
+    ap.set_mode(NavState.LOITER)
+    ap.set_mode(NavState.RTL)
+    assert ap.nav_state is NavState.RTL and not ap.armable
+    ap.arm(force=True)
+    ap.disarm()
+    assert ap.nav_state is NavState.LOITER and ap.armable

@@ -108,6 +108,9 @@ ACCEPTED = Outcome(Result.ACCEPTED)
 _OBL_ACTIONS = {0: "position", 1: "position", 2: "position", 3: "return", 4: "land", 5: "hold",
                 6: "terminate", 7: "disarm"}
 _ARMING_FORBIDDEN = (NavState.LAND, NavState.RTL, NavState.TERMINATION)
+# Modes a disarm falls back from: PX4 returns to the last user-selected mode that allows arming
+# and does not take off (commander's UserModeIntention, "nav state after disarming").
+_NOT_KEPT_AFTER_DISARM = (*_ARMING_FORBIDDEN, NavState.TAKEOFF)
 _LAND_TRIGGER_TIME = 1.0  # s on the ground, still, before "landed"
 _GROUND_CONTACT_HEIGHT = 0.05  # m above the ground plane
 _TAKEOFF_DETECT_HEIGHT = 0.10  # m
@@ -140,6 +143,7 @@ class Autopilot:
         self.t = 0.0
         self.armed = False
         self.nav_state = NavState.LOITER
+        self.mode_after_disarm = NavState.LOITER
         self.failsafe: str | None = None
         self.terminated = False
         self.failed_sensors: set[str] = set()
@@ -295,6 +299,8 @@ class Autopilot:
         self.armed = False
         self.failsafe = None
         self.report("disarmed", f"Disarmed ({reason})")
+        if not self.terminated and self.nav_state in _NOT_KEPT_AFTER_DISARM:
+            self._switch(self.mode_after_disarm)
         return ACCEPTED
 
     def set_mode(self, state: NavState) -> Outcome:
@@ -311,6 +317,8 @@ class Autopilot:
         self.failsafe = None
         if state is NavState.TAKEOFF:
             self._start_takeoff(None)
+        if state not in _NOT_KEPT_AFTER_DISARM:
+            self.mode_after_disarm = state
         self._switch(state)
         return ACCEPTED
 
@@ -491,8 +499,15 @@ class Autopilot:
 
     def _supervise(self) -> None:
         p = self._p
-        if self.armed and self.nav_state is NavState.OFFBOARD and not self.offboard_signal_ok():
-            self._failsafe_offboard_loss()
+        if self.nav_state is NavState.OFFBOARD and not self.offboard_signal_ok():
+            if self.armed:
+                self._failsafe_offboard_loss()
+            else:
+                # Disarmed in OFFBOARD and nobody streams: Hold, so that the vehicle is armable
+                # again (PX4 <= 1.13 shows the offboard-loss mode while disarmed too; 1.14+
+                # stays in OFFBOARD and refuses to arm until setpoints flow).
+                self.report("info", "No offboard setpoints while disarmed: Hold")
+                self._switch(NavState.LOITER)
         if self.armed and self.landed:
             if not self.took_off_since_arming:
                 limit = p["COM_DISARM_PRFLT"]
