@@ -561,3 +561,16 @@ def test_configurable_home_in_global_position_gps_and_home_position():
         server.close()
     finally:
         peer.close()
+
+
+def test_arming_takes_only_param1_zero_or_one(server, peer):
+    for bad in (2.0, 1e30, -1.0, math.nan, math.inf):
+        assert command(server, peer, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, bad) == mavlink.MAV_RESULT_UNSUPPORTED
+        assert not server.autopilot.armed
+    assert server.stats["arm_disarm_bad_param1"] == 5
+    # PX4 rounds param1 (lroundf): 1.4 arms, 0.4 disarms
+    assert command(server, peer, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.4) == mavlink.MAV_RESULT_ACCEPTED
+    assert server.autopilot.armed
+    assert command(server, peer, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.4) == mavlink.MAV_RESULT_ACCEPTED
+    assert not server.autopilot.armed
+

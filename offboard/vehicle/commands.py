@@ -26,6 +26,11 @@ def _finite(*values: float) -> bool:
     return all(map(math.isfinite, values))
 
 
+def _lround(value: float) -> float:
+    """Round half away from zero, as C's lroundf (PX4 reads integer command params with it)."""
+    return math.copysign(math.floor(abs(value) + 0.5), value)
+
+
 class CommandHandlers:
     """Handlers of commands, mode requests and link services; ``server`` sends and counts."""
 
@@ -119,10 +124,14 @@ class CommandHandlers:
         server = self.server
         p1, p2, p3, p4, p5, p6, p7 = params
         if command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            if not _finite(p1):
-                return Result.DENIED
-            force = _finite(p2) and int(round(p2)) == FORCE_DISARM_MAGIC  # NaN: unused
-            outcome = ap.arm(force) if p1 > 0.5 else ap.disarm(force)
+            # PX4 rounds param1 and takes only 0 (disarm) or 1 (arm); anything else is unsupported
+            action = _lround(p1) if _finite(p1) else None
+            if action not in (0, 1):
+                server.stats["arm_disarm_bad_param1"] += 1
+                ap.report("denied", f"Unsupported ARM_DISARM param: {p1:.3f}", 2)
+                return Result.UNSUPPORTED
+            force = _finite(p2) and _lround(p2) == FORCE_DISARM_MAGIC  # NaN: unused
+            outcome = ap.arm(force) if action == 1 else ap.disarm(force)
             return outcome.result
         if command == mavlink.MAV_CMD_DO_SET_MODE:
             if not _finite(p1, p2):
