@@ -574,3 +574,23 @@ def test_arming_takes_only_param1_zero_or_one(server, peer):
     assert command(server, peer, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.4) == mavlink.MAV_RESULT_ACCEPTED
     assert not server.autopilot.armed
 
+
+def test_param_set_with_the_wrong_type_changes_nothing(server, peer):
+    as_float_bits = lambda n: struct.unpack("<f", struct.pack("<i", n))[0]
+    # an integer parameter sent as REAL32 (4.0), a float parameter sent as INT32
+    peer.mav.param_set_send(1, 1, b"COM_OBL_RC_ACT", 4.0, mavlink.MAV_PARAM_TYPE_REAL32)
+    peer.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", as_float_bits(3), mavlink.MAV_PARAM_TYPE_INT32)
+    peer.mav.param_set_send(1, 1, b"COM_OBL_RC_ACT", as_float_bits(4), mavlink.MAV_PARAM_TYPE_UINT8)
+    messages = run(server, [peer], 0.06)
+    assert server.autopilot.parameters["COM_OBL_RC_ACT"] == 0
+    assert server.autopilot.parameters["COM_OF_LOSS_T"] == 1.0
+    assert server.stats["param_type_mismatch"] == 3
+    assert last(messages, "PARAM_VALUE") is None  # as PX4: a STATUSTEXT, no PARAM_VALUE
+    texts = [m.text for m in messages if m.get_type() == "STATUSTEXT"]
+    assert any("param types mismatch param: COM_OBL_RC_ACT" in t for t in texts), texts
+    # the right types still work
+    peer.mav.param_set_send(1, 1, b"COM_OBL_RC_ACT", as_float_bits(4), mavlink.MAV_PARAM_TYPE_INT32)
+    peer.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", 3.0, mavlink.MAV_PARAM_TYPE_REAL32)
+    run(server, [peer], 0.06)
+    assert server.autopilot.parameters["COM_OBL_RC_ACT"] == 4
+    assert server.autopilot.parameters["COM_OF_LOSS_T"] == 3.0

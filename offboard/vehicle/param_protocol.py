@@ -1,20 +1,23 @@
 """The MAVLink parameter protocol of the mock: PARAM_REQUEST_LIST / PARAM_REQUEST_READ /
 PARAM_SET -> PARAM_VALUE, as PX4 serves it.
 
-Integers travel bytewise in the float ``param_value`` (``parameters.encode_param_value``);
-a PARAM_SET is answered with the parameter's current value, changed or not, to every peer.
+Integers travel bytewise in the float ``param_value`` (``parameters.encode_param_value``).
+A PARAM_SET must carry the parameter's own type (INT32 for integers, REAL32 for floats), as
+PX4 requires: another type changes nothing, is counted (``param_type_mismatch``) and is
+answered with a STATUSTEXT only, as PX4 answers it. A PARAM_SET of the right type is
+answered with the parameter's current value, changed or not (out of range: unchanged), to
+every peer.
 The store and its validation live in ``offboard.vehicle.parameters``.
 """
 
 from __future__ import annotations
 
-import math
-
 from pymavlink.dialects.v20 import common as mavlink
 
-from offboard.vehicle.parameters import INT, decode_param_value, encode_param_value
+from offboard.vehicle.parameters import FLOAT, INT, decode_param_value, encode_param_value
 
-_FLOAT_TYPES = (mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_TYPE_REAL64)
+# The one param_type PX4 accepts in a PARAM_SET for each kind of parameter
+_WIRE_TYPE = {INT: mavlink.MAV_PARAM_TYPE_INT32, FLOAT: mavlink.MAV_PARAM_TYPE_REAL32}
 
 
 class ParameterProtocol:
@@ -70,14 +73,12 @@ class ParameterProtocol:
             server.stats["unknown_parameter"] += 1
             return
         spec = parameters.spec(name)
-        raw = float(message.param_value)
-        if spec.kind == INT and message.param_type not in _FLOAT_TYPES:
-            # PX4 encodes integers bytewise; a sender that casts (3 -> 3.0) is understood too
-            value = decode_param_value(raw, INT)
-            if not spec.minimum <= value <= spec.maximum and math.isfinite(raw) and raw == int(raw):
-                value = raw
-        else:
-            value = raw
+        if message.param_type != _WIRE_TYPE[spec.kind]:
+            # PX4 sets nothing and says so; it sends no PARAM_VALUE for a mismatched type
+            server.stats["param_type_mismatch"] += 1
+            server.autopilot.report("denied", f"[pm] param types mismatch param: {name}", 4)
+            return
+        value = decode_param_value(float(message.param_value), spec.kind)
         problem = parameters.set(name, value)
         if problem:
             server.stats["invalid_parameter"] += 1
