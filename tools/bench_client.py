@@ -7,7 +7,9 @@
    from reading the sample's datagram to sending its setpoint), missed deadlines, and the
    client process's CPU share of one core (targets: p99 <= 2 ms, 0 missed, <= 25 %).
 
-    .venv/bin/python tools/bench_client.py [--speed N] [--hover-seconds S] [--controller NAME]
+    .venv/bin/python tools/bench_client.py [--speed N] [--hover-seconds S] [--controller NAME] [--signing]
+
+``--signing`` flies with MAVLink 2 signing on both ends (a fresh key, the mock requiring it).
 
 The mock runs as its own process (as `quad-offboard fly` starts it); the client runs in this
 process so its CPU time is measured alone. Figures depend on the machine's load: the client
@@ -34,7 +36,7 @@ from offboard.link.tlog import TlogWriter  # noqa: E402
 from offboard.log import FlightLogWriter  # noqa: E402
 
 
-def fly_once(mission, speed: float, log_dir: Path):
+def fly_once(mission, speed: float, log_dir: Path, signing_key_file: Path | None = None):
     import yaml
 
     log_dir.mkdir(parents=True, exist_ok=True)
@@ -46,7 +48,8 @@ def fly_once(mission, speed: float, log_dir: Path):
     state: dict = {}
     cpu0, wall0 = time.process_time(), time.perf_counter()
     try:
-        asyncio.run(_fly(mission, controller, None, None, log_dir, speed, flight_log, tlog, state))
+        asyncio.run(_fly(mission, controller, None, None, log_dir, speed, flight_log, tlog, state,
+                         signing_key_file=signing_key_file))
     finally:
         cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
         summary = flight_log.close()
@@ -67,6 +70,7 @@ def main() -> int:
     parser.add_argument("--controller", default=None, help="law for the figure8 flights (default: the mission's)")
     parser.add_argument("--skip-figure8", action="store_true")
     parser.add_argument("--skip-latency", action="store_true")
+    parser.add_argument("--signing", action="store_true", help="sign and check every packet on both ends")
     parser.add_argument("--nice", type=int, default=0,
                         help="niceness for the client and the mock it starts (negative needs root): "
                              "shows how much of the latency tail is the OS scheduler on a busy machine")
@@ -74,6 +78,11 @@ def main() -> int:
     if args.nice:
         os.nice(args.nice)
     work = Path(tempfile.mkdtemp(prefix="bench_client_"))
+    key_file = None
+    if args.signing:
+        key_file = work / "signing.key"
+        key_file.write_bytes(os.urandom(32))
+        key_file.chmod(0o600)
 
     if not args.skip_figure8:
         from offboard.sim import simulate
@@ -85,7 +94,7 @@ def main() -> int:
         print(f"figure8, {base.controller}: simulate RMSE {sim * 100:.2f} cm")
         for mode in ("attitude", "rates", "actuators"):  # actuators: the link without PX4's inner loops
             mission = base.replace(setpoint=mode)
-            client, summary, cpu, wall = fly_once(mission, args.speed, work / f"figure8-{mode}")
+            client, summary, cpu, wall = fly_once(mission, args.speed, work / f"figure8-{mode}", key_file)
             rmse = summary["segments"]["figure8"]["position_rmse"]
             print(f"figure8, {base.controller}, {mode:8s} via mock at {args.speed:g}x: RMSE {rmse * 100:.2f} cm "
                   f"({rmse / sim:.2f}x simulate), max {summary['segments']['figure8']['position_max_error'] * 100:.2f} cm, "
@@ -97,10 +106,11 @@ def main() -> int:
             "name": "hover60", "controller": "backstepping", "setpoint": "attitude", "control_rate_hz": 250,
             "segments": [{"type": "hover", "duration": args.hover_seconds}],
         }, "bench:hover60")
-        client, summary, cpu, wall = fly_once(hover, 1.0, work / "hover60")
+        client, summary, cpu, wall = fly_once(hover, 1.0, work / "hover60", key_file)
         lat = client.result.latencies
         hover_start, hover_len = next((s, d) for n, s, d in client._timeline.segments if n == "hover")
-        print(f"hover {args.hover_seconds:g} s at 250 Hz, real time: {len(lat)} steps, "
+        print(f"hover {args.hover_seconds:g} s at 250 Hz, real time, signing {'on' if key_file else 'off'}: "
+              f"{len(lat)} steps, "
               f"latency p50 {percentile(lat, 0.5) * 1e3:.3f} ms, p99 {percentile(lat, 0.99) * 1e3:.3f} ms, "
               f"max {max(lat) * 1e3:.3f} ms; missed deadlines {client.result.missed_deadlines}; "
               f"largest burst {client.link.stats.largest_burst} datagrams")

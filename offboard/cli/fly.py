@@ -43,6 +43,10 @@ def register(subparsers) -> None:
     parser.add_argument("--plot", action="store_true", help="also write PNG plots into the log directory")
     parser.add_argument("--mqtt", metavar="URL",
                         help="mqtt://HOST[:PORT][/PREFIX]: telemetry and events out, hold/land/abort commands in")
+    parser.add_argument("--signing-key", metavar="FILE",
+                        help="MAVLink 2 signing: sign every packet and accept only signed ones; FILE holds 32 raw "
+                             "key bytes or a passphrase (SHA-256, as MAVProxy) and must not be accessible by group "
+                             "or others (the embedded mock then requires signing too)")
     parser.set_defaults(func=handler)
 
 
@@ -82,11 +86,14 @@ class EmbeddedVehicle:
     Its API link sends to our port; its own port is any free one and its GCS link is off.
     """
 
-    def __init__(self, params_file: Path, api_port: int, speed: float, log_path: Path):
+    def __init__(self, params_file: Path, api_port: int, speed: float, log_path: Path,
+                 signing_key_file: Path | None = None):
         self.command = [
             sys.executable, "-m", "offboard.cli", "vehicle", "--vehicle", str(params_file),
             "--speed", f"{speed:g}", "--api-port", str(api_port), "--api-bind-port", "0", "--gcs-port", "0",
         ]
+        if signing_key_file is not None:
+            self.command += ["--signing-key", str(signing_key_file), "--require-signing"]
         self.log_path = log_path
         self._log = open(log_path, "wb")
         self.process = subprocess.Popen(
@@ -174,22 +181,25 @@ def _remote_command_handler(client, bridge):
     return on_command
 
 
-async def _fly(mission, controller, address, mqtt, log_dir: Path, speed: float, flight_log, tlog, state: dict):
+async def _fly(mission, controller, address, mqtt, log_dir: Path, speed: float, flight_log, tlog, state: dict,
+               signing_key_file: Path | None = None):
     from offboard.client import ClientOptions, OffboardClient
     from offboard.link.transport import MavlinkLink
     from offboard.link.url import LinkAddress
     from offboard.mqtt import MqttBridge, TelemetrySample
+    from offboard.signing import Signing, load_signing_key
 
     loop = asyncio.get_running_loop()
     embedded = address is None
-    link = await MavlinkLink.open(address or LinkAddress("udpin", "127.0.0.1", 0), tlog=tlog)
+    signing = Signing(load_signing_key(signing_key_file)) if signing_key_file is not None else None
+    link = await MavlinkLink.open(address or LinkAddress("udpin", "127.0.0.1", 0), tlog=tlog, signing=signing)
     vehicle = None
     status = StatusLine()
     try:
         options = ClientOptions()
         if embedded:
             params_file = log_dir / "vehicle.yaml"
-            vehicle = EmbeddedVehicle(params_file, link.local_port, speed, log_dir / "vehicle.log")
+            vehicle = EmbeddedVehicle(params_file, link.local_port, speed, log_dir / "vehicle.log", signing_key_file)
             options.connect_timeout = 60.0  # the mock's first heartbeat waits for its imports and JIT
         client = OffboardClient(link, mission, controller, options=options, flight_log=flight_log)
         state["client"] = client
@@ -264,7 +274,12 @@ def handler(args) -> int:
     from offboard.link.tlog import TlogWriter
     from offboard.log import FlightLogWriter
 
+    from offboard.signing import load_signing_key
+
     mission, controller, address, mqtt, log_dir = prepare(args)
+    signing_key_file = Path(args.signing_key).resolve() if args.signing_key else None
+    if signing_key_file is not None:
+        load_signing_key(signing_key_file)  # a bad key file is refused here, before anything opens
     log_dir.mkdir(parents=True, exist_ok=True)
     (log_dir / "vehicle.yaml").write_text(yaml.safe_dump(mission.vehicle.model_dump(mode="json"), sort_keys=False))
     meta = {"mission": mission.name, "controller": mission.controller, "setpoint": mission.setpoint,
@@ -276,7 +291,8 @@ def handler(args) -> int:
     state: dict = {}
     outcome, reason = "aborted", ""
     try:
-        asyncio.run(_fly(mission, controller, address, mqtt, log_dir, args.speed, flight_log, tlog, state))
+        asyncio.run(_fly(mission, controller, address, mqtt, log_dir, args.speed, flight_log, tlog, state,
+                         signing_key_file=signing_key_file))
         outcome = "done"
         return 0
     except FlightAborted as error:

@@ -60,6 +60,11 @@ def register(subparsers) -> None:
                         help=f"local port of the GCS link (default {PX4_GCS_BIND_PORT} if free, else any)")
     parser.add_argument("--param", type=_parameter, action="append", default=[], metavar="NAME=VALUE",
                         help="set a vehicle parameter at start (repeatable), e.g. COM_OBL_RC_ACT=4")
+    parser.add_argument("--signing-key", metavar="FILE",
+                        help="MAVLink 2 signing: 32 raw key bytes or a passphrase (SHA-256, as MAVProxy); "
+                             "the file must not be accessible by group or others")
+    parser.add_argument("--require-signing", action="store_true",
+                        help="refuse unsigned packets too (wrongly signed and replayed ones always are)")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
     parser.set_defaults(func=run)
 
@@ -78,6 +83,7 @@ def _port_free(address: str, port: int) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
+    from offboard.signing import load_signing_key
     from offboard.vehicle.server import DEFAULT_HOME, VehicleConfig, serve_forever
 
     def bind_port(explicit, px4_default):
@@ -97,6 +103,8 @@ def run(args: argparse.Namespace) -> int:
         api_bind_port=bind_port(args.api_bind_port, PX4_API_BIND_PORT) if args.api_port else 0,
         gcs_bind_port=bind_port(args.gcs_bind_port, PX4_GCS_BIND_PORT) if args.gcs_port else 0,
         parameters=dict(args.param),
+        signing_key=load_signing_key(args.signing_key) if args.signing_key else None,
+        require_signing=args.require_signing,
     )
     if not config.api_port and not config.gcs_port:
         raise InputError("--api-port 0 and --gcs-port 0: the vehicle needs at least one link")
@@ -106,7 +114,7 @@ def run(args: argparse.Namespace) -> int:
             print(text, flush=True)
 
     def on_event(event) -> None:
-        if event.kind in ("mode", "armed", "disarmed", "failsafe", "takeoff", "landed", "denied"):
+        if event.kind in ("mode", "armed", "disarmed", "failsafe", "takeoff", "landed", "denied", "link"):
             say(f"t={event.t:9.3f}  {event.text}")
 
     def on_ready(server) -> None:
@@ -116,11 +124,16 @@ def run(args: argparse.Namespace) -> int:
             links.append(f"{link.name} {local[0]}:{local[1]} -> {link.default_peer[0]}:{link.default_peer[1]}")
         speed = "as fast as possible" if config.speed == 0 else f"{config.speed:g}x real time"
         lat, lon, alt = config.home
+        signing = "off"
+        if config.signing_key is not None:
+            signing = "required" if config.require_signing else "on (unsigned accepted)"
         say(f"mock vehicle {server.params.name} (PX4, system {server.system_id}): {'; '.join(links)}; "
-            f"{speed}; home {lat:.7f},{lon:.7f},{alt:.1f}")
+            f"{speed}; home {lat:.7f},{lon:.7f},{alt:.1f}; signing {signing}")
+        servers.append(server)
 
+    servers: list = []
     serve_forever(config, on_event, on_ready)
-    say("mock vehicle stopped")
+    say("mock vehicle stopped" + (f"; link: {servers[0].link_summary()}" if servers else ""))
     return 0
 
 

@@ -15,6 +15,11 @@ datagram per event-loop iteration, so it cannot tell a backlog from a fresh samp
 A UDP datagram holds whole MAVLink frames, so bytes left half-parsed at the end of a datagram
 are dropped and counted as malformed instead of corrupting the next datagram. Malformed input
 and exceptions in the handlers are counted; they never stop the reader.
+
+With a ``Signing`` (``offboard.signing``, ``--signing-key``) the link signs every packet it
+sends (link id 0) and accepts only correctly signed, fresh packets: unsigned, wrongly signed
+and replayed ones are refused and counted in ``stats.signing``, never handed to
+``on_message``, never logged, and never make their sender the peer.
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ from offboard.link import OWN_COMPONENT_ID, OWN_SYSTEM_ID
 from offboard.link.tlog import TlogWriter
 from offboard.link.url import LinkAddress, parse_url
 from offboard.mavlink_datagram import parse_datagram
+from offboard.signing import Signing, SigningCounts, refused_by_signing
 
 MessageHandler = Callable[[object, float], None]  # (message, perf_counter when its datagram was read)
 MAX_BURST = 512
@@ -48,6 +54,7 @@ class LinkStats:
     handler_errors: int = 0
     bursts: int = 0
     largest_burst: int = 0
+    signing: SigningCounts | None = None  # with signing: accepted and refused packets by reason
 
 
 class MavlinkLink:
@@ -58,7 +65,8 @@ class MavlinkLink:
     """
 
     def __init__(self, address: LinkAddress, system_id: int = OWN_SYSTEM_ID,
-                 component_id: int = OWN_COMPONENT_ID, tlog: TlogWriter | None = None):
+                 component_id: int = OWN_COMPONENT_ID, tlog: TlogWriter | None = None,
+                 signing: Signing | None = None):
         self.address = address
         self.stats = LinkStats()
         self.tlog = tlog
@@ -68,8 +76,14 @@ class MavlinkLink:
         self.last_receive_wall: float | None = None  # perf_counter of the last valid message
         self.handler_error: Exception | None = None  # first exception raised by a handler
         self._packer = mavlink.MAVLink(None, system_id, component_id)
-        self._parser = mavlink.MAVLink(None, 0, 0)
-        self._parser.robust_parsing = True
+        self.signing = signing
+        if signing is None:
+            self._parser = mavlink.MAVLink(None, 0, 0)
+            self._parser.robust_parsing = True
+        else:
+            signing.sign_with(self._packer)
+            self._parser = signing.parser()
+            self.stats.signing = signing.counts
         self._sock: socket.socket | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self.peer: tuple | None = None
@@ -118,6 +132,8 @@ class MavlinkLink:
         if self.peer is None:
             self.stats.unsent_no_peer += 1
             return False
+        if self.signing is not None:
+            self.signing.before_send(self._packer)
         packet = message.pack(self._packer)
         self._packer.seq = (self._packer.seq + 1) % 256
         try:
@@ -177,7 +193,8 @@ class MavlinkLink:
         self.stats.malformed += raised + truncated  # a truncated frame has been dropped
         for message in messages:
             if message.get_type() == "BAD_DATA":
-                self.stats.malformed += 1
+                if not refused_by_signing(message):  # (those are counted in stats.signing)
+                    self.stats.malformed += 1
                 continue
             self.stats.messages_received += 1
             self.last_receive_wall = now

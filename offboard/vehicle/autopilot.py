@@ -91,7 +91,7 @@ class Event:
     """Something a user wants to see: mode change, arming, failsafe, takeoff, landing."""
 
     t: float
-    kind: str  # "mode", "armed", "disarmed", "failsafe", "takeoff", "landed", "denied", "info"
+    kind: str  # "mode", "armed", "disarmed", "failsafe", "takeoff", "landed", "denied", "info", "link"
     text: str
     severity: int = 6  # MAV_SEVERITY: 6 info, 4 warning, 2 critical
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import struct
 
+from pymavlink.dialects.v20.common import MAVLINK_IFLAG_SIGNED
 from pymavlink.generator.mavcrc import x25crc
 
 
@@ -13,7 +14,9 @@ class FrameEncoder:
     Field order, struct format and CRC extra come from pymavlink's own message classes, so the
     wire format is pymavlink's; only the per-message object construction is skipped (it is
     most of the cost at ~300 messages per vehicle second and 50x real time). The sequence
-    number is shared with ``mav`` so the link sees one stream.
+    number is shared with ``mav`` so the link sees one stream. When ``mav`` signs, the frame
+    carries the signed flag and no signature block yet: the transport signs it for each link
+    (``offboard.signing.Signing.sign_frame``).
     """
 
     _HEADER = struct.Struct("<BBBBBBBHB")
@@ -53,8 +56,9 @@ class FrameEncoder:
                     values.append(fields[name])
             payload = unpacker.pack(*values)
         mav = self.mav
+        incompat_flags = MAVLINK_IFLAG_SIGNED if mav.signing.sign_outgoing else 0
         header = self._HEADER.pack(
-            0xFD, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
+            0xFD, len(payload), incompat_flags, 0, mav.seq, mav.srcSystem, mav.srcComponent,
             message_id & 0xFFFF, message_id >> 16,
         )
         mav.seq = (mav.seq + 1) & 0xFF

@@ -6,6 +6,11 @@ sending to a default peer (the API link to 127.0.0.1:14540, the GCS link to 127.
 Every peer that sends a valid MAVLink message to a link's local port becomes a peer of that
 link: telemetry goes to all of them, replies to the one who asked.
 
+With MAVLink 2 signing (``offboard.signing``) every frame leaves signed for its link (link
+id 0 the API link, 1 the GCS link) and every parser checks what arrives against one shared
+replay table; refused packets are counted (``signing_refused`` in ``stats``, the reasons in
+``Signing.counts``) and never reach a handler, nor make their sender a peer.
+
 Bad input -- garbage, truncated frames, bad CRCs, unknown message ids, messages the vehicle
 does not handle -- is dropped and counted in ``stats``; a handler that raises is counted and
 the next datagram is served as if nothing happened.
@@ -21,6 +26,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.errors import InputError
 from offboard.mavlink_datagram import parse_datagram
+from offboard.signing import Signing, refused_by_signing
 
 MAX_PEERS_PER_LINK = 16
 Address = tuple[str, int]
@@ -30,10 +36,11 @@ Handler = Callable[["Link", Address, object], None]
 class Link:
     """One UDP socket with its default peer and the peers that have spoken to it."""
 
-    def __init__(self, name: str, sock: socket.socket, default_peer: Address):
+    def __init__(self, name: str, sock: socket.socket, default_peer: Address, link_id: int = 0):
         self.name = name
         self.sock = sock
         self.default_peer = default_peer
+        self.link_id = link_id  # MAVLink signing link id
         self.peers: list[Address] = [default_peer]
 
     def add_peer(self, address: Address) -> None:
@@ -45,7 +52,7 @@ class Link:
         return self.sock.getsockname()[1]
 
 
-def open_link(name: str, bind_address: str, bind_port: int, default_peer: Address) -> Link:
+def open_link(name: str, bind_address: str, bind_port: int, default_peer: Address, link_id: int = 0) -> Link:
     """A non-blocking UDP link bound to ``bind_address:bind_port`` (0: any free port)."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
@@ -54,7 +61,7 @@ def open_link(name: str, bind_address: str, bind_port: int, default_peer: Addres
         sock.close()
         raise InputError(f"{name} link: cannot bind {bind_address}:{bind_port}: {error.strerror}") from None
     sock.setblocking(False)
-    return Link(name, sock, default_peer)
+    return Link(name, sock, default_peer, link_id)
 
 
 class Transport:
@@ -65,11 +72,13 @@ class Transport:
     is held around each call.
     """
 
-    def __init__(self, system_id: int, component_id: int, stats: Counter, guard) -> None:
+    def __init__(self, system_id: int, component_id: int, stats: Counter, guard,
+                 signing: Signing | None = None) -> None:
         self.system_id = system_id
         self.component_id = component_id
         self.stats = stats
         self.guard = guard
+        self.signing = signing
         self.links: list[Link] = []
         self.dispatch: dict[str, Handler] = {}
         self.last_handler_error = ""
@@ -87,19 +96,23 @@ class Transport:
         self.links = []
 
     # ---- sending
+    def _for_link(self, link: Link, data: bytes) -> bytes:
+        return data if self.signing is None else self.signing.sign_frame(data, link.link_id)
+
     def broadcast(self, data: bytes) -> None:
-        """Send a packed frame to every peer of every link."""
+        """Send a packed frame to every peer of every link (signed for each link when signing)."""
         for link in self.links:
+            frame = self._for_link(link, data)
             for peer in link.peers:
                 try:
-                    link.sock.sendto(data, peer)
+                    link.sock.sendto(frame, peer)
                 except OSError:
                     self.stats["send_errors"] += 1
         self.stats["sent"] += 1
 
     def reply(self, link: Link, peer: Address, data: bytes) -> None:
         try:
-            link.sock.sendto(data, peer)
+            link.sock.sendto(self._for_link(link, data), peer)
         except OSError:
             self.stats["send_errors"] += 1
 
@@ -126,8 +139,11 @@ class Transport:
         if parser is None:
             if len(self._parsers) >= 4 * MAX_PEERS_PER_LINK:
                 self._parsers.clear()
-            parser = mavlink.MAVLink(None, srcSystem=self.system_id, srcComponent=self.component_id)
-            parser.robust_parsing = True
+            if self.signing is not None:
+                parser = self.signing.parser(self.system_id, self.component_id)
+            else:
+                parser = mavlink.MAVLink(None, srcSystem=self.system_id, srcComponent=self.component_id)
+                parser.robust_parsing = True
             self._parsers[key] = parser
         return parser
 
@@ -143,7 +159,7 @@ class Transport:
         for message in messages:
             kind = message.get_type()
             if kind == "BAD_DATA":
-                stats["bad_data"] += 1
+                stats["signing_refused" if refused_by_signing(message) else "bad_data"] += 1
                 continue
             if kind.startswith("UNKNOWN"):
                 stats["unknown_message"] += 1

@@ -48,6 +48,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.errors import InputError
 from offboard.model.params import VehicleParams, load_params
+from offboard.signing import Signing, unsigned_frame
 from offboard.vehicle.autopilot import Event
 from offboard.vehicle.commands import CommandHandlers
 from offboard.vehicle.links import Address, Link, Transport, open_link
@@ -58,6 +59,11 @@ from offboard.vehicle.telemetry import DEFAULT_RATES_HZ, TelemetryBuilder
 from offboard.vehicle.telemetry_schedule import TelemetrySchedule
 
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
+_REFUSAL_COUNTERS = frozenset({
+    "bad_data", "truncated", "unknown_message", "wrong_target", "invalid_setpoint",
+    "invalid_manual_control", "signing_refused", "unsupported_commands", "unknown_parameter",
+    "invalid_parameter", "param_type_mismatch", "arm_disarm_bad_param1", "handler_errors",
+})
 
 
 @dataclass
@@ -78,6 +84,8 @@ class VehicleConfig:
     system_id: int = 1
     component_id: int = 1
     parameters: dict[str, float] = field(default_factory=dict)  # initial overrides
+    signing_key: bytes | None = None  # MAVLink 2 signing: sign everything, check what is signed
+    require_signing: bool = False  # refuse unsigned packets too (needs signing_key)
 
     def validated(self) -> "VehicleConfig":
         if not (self.speed >= 0 and math.isfinite(self.speed)):
@@ -89,6 +97,8 @@ class VehicleConfig:
             port = getattr(self, name)
             if not (isinstance(port, int) and 0 <= port <= 65535):
                 raise InputError(f"{name.replace('_', '-')} {port!r}: must be a UDP port 0..65535")
+        if self.require_signing and self.signing_key is None:
+            raise InputError("--require-signing needs --signing-key FILE")
         return self
 
 
@@ -114,8 +124,14 @@ class VehicleServer:
         self.schedule = TelemetrySchedule(DEFAULT_RATES_HZ, self.vehicle.control_dt)
         self.stats: Counter[str] = Counter()
         self.on_event = on_event
+        self.signing: Signing | None = None
+        if config.signing_key is not None:
+            self.signing = Signing(config.signing_key, require_signed=config.require_signing)
+            self.signing.sign_with(self.mav)
+        self._reported_refusals = 0
+        self._next_refusal_report = 0.0
         self._lock = threading.RLock()
-        self.transport = Transport(self.system_id, self.component_id, self.stats, self._lock)
+        self.transport = Transport(self.system_id, self.component_id, self.stats, self._lock, self.signing)
         self._open_links()
         self.commands = CommandHandlers(self)
         self.parameter_protocol = ParameterProtocol(self)
@@ -130,14 +146,14 @@ class VehicleServer:
     # ------------------------------------------------------------------ links
     def _open_links(self) -> None:
         c = self.config
-        for name, address, port, bind_port in (
+        for link_id, (name, address, port, bind_port) in enumerate((
             ("api", c.api_address, c.api_port, c.api_bind_port),
             ("gcs", c.gcs_address, c.gcs_port, c.gcs_bind_port),
-        ):
+        )):
             if port == 0:
                 continue
             try:
-                self.transport.links.append(open_link(name, c.bind_address, bind_port, (address, port)))
+                self.transport.links.append(open_link(name, c.bind_address, bind_port, (address, port), link_id))
             except InputError:
                 self.close()
                 raise
@@ -274,6 +290,29 @@ class VehicleServer:
             self.broadcast(self.mav.statustext_encode(event.severity, event.text[:50].encode()))
             if self.on_event is not None:
                 self.on_event(event)
+        signing = self.signing
+        if signing is not None and signing.counts.refused != self._reported_refusals:
+            now = time.monotonic()
+            if now >= self._next_refusal_report:  # at most one line a second for a flood
+                self._next_refusal_report = now + 1.0
+                self._reported_refusals = signing.counts.refused
+                if self.on_event is not None:
+                    self.on_event(Event(self.vehicle.t, "link", f"Link: {self.signing_summary()}", 4))
+
+    def signing_summary(self) -> str:
+        """What signing accepted and refused so far, in one line."""
+        c = self.signing.counts if self.signing is not None else None
+        if c is None:
+            return "signing off"
+        return (f"signing: {c.signed} signed accepted, {c.unsigned_accepted} unsigned accepted; refused "
+                f"{c.unsigned_refused} unsigned, {c.bad_signature} wrongly signed, {c.replayed} replayed")
+
+    def link_summary(self) -> str:
+        """The link counters in one line (for the vehicle's log)."""
+        s = self.stats
+        refused = ", ".join(f"{key} {s[key]}" for key in sorted(s) if key in _REFUSAL_COUNTERS and s[key])
+        return (f"{s['datagrams']} datagrams, {s['messages']} messages handled, {s['sent']} sent; "
+                f"refused: {refused or 'none'}; {self.signing_summary()}")
 
     def _send_due(self) -> None:
         for message_id in self.schedule.due(self.vehicle.t):
@@ -292,7 +331,14 @@ class VehicleServer:
 
     # ------------------------------------------------------------------ the handlers' services
     def _frame(self, message) -> bytes:
-        return message if isinstance(message, bytes) else message.pack(self.mav)
+        """A packed frame; with signing, flagged as signed and without its signature block,
+        which the transport adds for each link."""
+        if isinstance(message, bytes):
+            return message
+        if self.signing is None:
+            return message.pack(self.mav)
+        self.signing.before_send(self.mav)
+        return unsigned_frame(message.pack(self.mav))
 
     def broadcast(self, message) -> None:
         """Send to every peer of every link (``message``: a pymavlink message or a packed frame)."""
