@@ -89,6 +89,7 @@ def mission_from_mapping(data: object, origin: str, base_dir: Path | None = None
         vehicle_name=spec.vehicle,
         source=origin,
         description=spec.description,
+        faults=spec.faults,
     )
 
 

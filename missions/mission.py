@@ -10,6 +10,7 @@ from typing import Any
 from missions.schema import (
     CircleSegment, Figure8Segment, HoverSegment, Land, Limits, Segment, StepSegment, WaypointsSegment,
 )
+from offboard.faults import FaultSpec
 from offboard.model.params import VehicleParams
 from offboard.trajectory import (
     Chain, Circle, Figure8, Hover, Move, ReferencePoint, Step, Timeline, Waypoints,
@@ -41,6 +42,7 @@ class Mission:
     vehicle_name: str = "x500"
     source: str = ""
     description: str = ""
+    faults: FaultSpec | None = None
 
     def replace(self, **changes) -> "Mission":
         return dataclasses.replace(self, **changes)

@@ -16,6 +16,8 @@ Positions are ENU metres about the take-off point (z up).
       - {type: hover, duration: 3}
       - {type: figure8, center: [0, 0, 2], amplitude_x: 2, amplitude_y: 1, period: 8, cycles: 2}
     land: {speed: 0.5}
+    faults: {packet_loss: 0.2, motor: {rotor: 1, efficiency: 0.7, start: 5}}   # optional, the
+                                   # embedded mock injects them (offboard.faults.FaultSpec)
 
 A segment that starts somewhere other than where the previous one ended (position, velocity,
 acceleration, yaw) is entered through a smooth lead-in segment named ``<name>_lead_in``.
@@ -28,6 +30,7 @@ from typing import Annotated, Any, Literal, Union
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from offboard.control import CONTROLLER_NAMES  # the registry of control laws (re-exported)
+from offboard.faults import FaultSpec
 SETPOINT_MODES = ("attitude", "rates", "actuators")
 
 Positive = Annotated[float, Field(gt=0)]
@@ -137,6 +140,7 @@ class MissionSpec(_Strict):
     limits: Limits = Limits()
     segments: list[Segment] = Field(min_length=1)
     land: Land = Land()
+    faults: FaultSpec | None = Field(None, description="faults the embedded mock vehicle injects")
 
     @model_validator(mode="after")
     def _segment_names(self) -> "MissionSpec":

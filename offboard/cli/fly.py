@@ -73,6 +73,9 @@ def prepare(args):
     address = parse_url(args.connect) if args.connect else None
     if address is not None and args.speed != 1.0:
         raise InputError("--speed applies to the embedded mock vehicle only; not with --connect")
+    if address is not None and mission.faults is not None and mission.faults.any:
+        raise InputError(f"{mission.source}: faults: are injected by the embedded mock vehicle only; with --connect "
+                         "start the vehicle with `quad-offboard vehicle --faults ...` instead")
     mqtt = parse_mqtt_url(args.mqtt) if args.mqtt else None
     controller = make_controller(mission.controller, mission.vehicle, mission.gains or None)
     log_dir = Path(args.log_dir) if args.log_dir else Path("logs") / f"{mission.name}-{time.strftime('%Y%m%d-%H%M%S')}"
@@ -87,13 +90,15 @@ class EmbeddedVehicle:
     """
 
     def __init__(self, params_file: Path, api_port: int, speed: float, log_path: Path,
-                 signing_key_file: Path | None = None):
+                 signing_key_file: Path | None = None, faults=None):
         self.command = [
             sys.executable, "-m", "offboard.cli", "vehicle", "--vehicle", str(params_file),
             "--speed", f"{speed:g}", "--api-port", str(api_port), "--api-bind-port", "0", "--gcs-port", "0",
         ]
         if signing_key_file is not None:
             self.command += ["--signing-key", str(signing_key_file), "--require-signing"]
+        if faults is not None and faults.any:
+            self.command += ["--faults", faults.model_dump_json()]
         self.log_path = log_path
         self._log = open(log_path, "wb")
         self.process = subprocess.Popen(
@@ -199,7 +204,8 @@ async def _fly(mission, controller, address, mqtt, log_dir: Path, speed: float, 
         options = ClientOptions()
         if embedded:
             params_file = log_dir / "vehicle.yaml"
-            vehicle = EmbeddedVehicle(params_file, link.local_port, speed, log_dir / "vehicle.log", signing_key_file)
+            vehicle = EmbeddedVehicle(params_file, link.local_port, speed, log_dir / "vehicle.log", signing_key_file,
+                                      mission.faults)
             options.connect_timeout = 60.0  # the mock's first heartbeat waits for its imports and JIT
         client = OffboardClient(link, mission, controller, options=options, flight_log=flight_log)
         state["client"] = client

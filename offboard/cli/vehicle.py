@@ -7,6 +7,7 @@ Prints one plain line per mode change, arming, disarming, failsafe, takeoff and 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from offboard.errors import InputError
@@ -65,6 +66,15 @@ def register(subparsers) -> None:
                              "the file must not be accessible by group or others")
     parser.add_argument("--require-signing", action="store_true",
                         help="refuse unsigned packets too (wrongly signed and replayed ones always are)")
+    parser.add_argument("--faults", metavar="MAPPING|FILE",
+                        help="inject faults: a YAML/JSON mapping, or a file holding one, with the keys of a "
+                             "mission's faults: section, e.g. '{motor: {rotor: 1, efficiency: 0.7, start: 5}}'")
+    parser.add_argument("--packet-loss", type=float, metavar="FRACTION",
+                        help="lose this fraction of the datagrams in each direction (faults.packet_loss)")
+    parser.add_argument("--latency", type=float, metavar="S",
+                        help="delay every datagram by S vehicle seconds each way (faults.latency)")
+    parser.add_argument("--jitter", type=float, metavar="S",
+                        help="spread the delay uniformly by +-S (faults.jitter)")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
     parser.set_defaults(func=run)
 
@@ -80,6 +90,40 @@ def _port_free(address: str, port: int) -> bool:
         return False
     finally:
         sock.close()
+
+
+MAX_FAULTS_TEXT = 16384
+
+
+def fault_spec(args: argparse.Namespace):
+    """The FaultSpec of --faults and the shortcuts (which override its keys), or None."""
+    import yaml
+
+    from offboard.faults import fault_spec_from_mapping
+
+    data: dict = {}
+    if args.faults:
+        text = args.faults
+        if os.path.isfile(text):
+            if os.path.getsize(text) > MAX_FAULTS_TEXT:
+                raise InputError(f"--faults {text}: larger than {MAX_FAULTS_TEXT} bytes")
+            with open(text, encoding="utf-8", errors="replace") as file:
+                text = file.read()
+        elif len(text) > MAX_FAULTS_TEXT:
+            raise InputError(f"--faults: longer than {MAX_FAULTS_TEXT} characters")
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as error:
+            raise InputError(f"--faults: not a YAML mapping ({str(error).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise InputError(f"--faults: expected a mapping of fault keys, got {type(data).__name__}")
+    for key in ("packet_loss", "latency", "jitter"):
+        value = getattr(args, key)
+        if value is not None:
+            data[key] = value
+    if not data:
+        return None
+    return fault_spec_from_mapping(data, "--faults" if args.faults else "faults")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -105,6 +149,7 @@ def run(args: argparse.Namespace) -> int:
         parameters=dict(args.param),
         signing_key=load_signing_key(args.signing_key) if args.signing_key else None,
         require_signing=args.require_signing,
+        faults=fault_spec(args),
     )
     if not config.api_port and not config.gcs_port:
         raise InputError("--api-port 0 and --gcs-port 0: the vehicle needs at least one link")
@@ -127,8 +172,10 @@ def run(args: argparse.Namespace) -> int:
         signing = "off"
         if config.signing_key is not None:
             signing = "required" if config.require_signing else "on (unsigned accepted)"
+        faults = config.faults.model_dump(exclude_defaults=True) if config.faults is not None else None
         say(f"mock vehicle {server.params.name} (PX4, system {server.system_id}): {'; '.join(links)}; "
-            f"{speed}; home {lat:.7f},{lon:.7f},{alt:.1f}; signing {signing}")
+            f"{speed}; home {lat:.7f},{lon:.7f},{alt:.1f}; signing {signing}"
+            + (f"; faults {faults}" if faults else ""))
         servers.append(server)
 
     servers: list = []

@@ -112,6 +112,8 @@ _ARMING_FORBIDDEN = (NavState.LAND, NavState.RTL, NavState.TERMINATION)
 # and does not take off (commander's UserModeIntention, "nav state after disarming").
 _NOT_KEPT_AFTER_DISARM = (*_ARMING_FORBIDDEN, NavState.TAKEOFF)
 _LAND_TRIGGER_TIME = 1.0  # s on the ground, still, before "landed"
+POSITION_LOSS_DELAY = 1.0  # s without a valid position before the failsafe (PX4's COM_POS_FS_DELAY)
+_POSITION_MODES = (NavState.LOITER, NavState.POSCTL, NavState.RTL, NavState.TAKEOFF)
 _GROUND_CONTACT_HEIGHT = 0.05  # m above the ground plane
 _TAKEOFF_DETECT_HEIGHT = 0.10  # m
 
@@ -147,6 +149,7 @@ class Autopilot:
         self.failsafe: str | None = None
         self.terminated = False
         self.failed_sensors: set[str] = set()
+        self._position_lost_since: float | None = None
         self.home = home  # ENU [m]
         self.home_yaw = 0.0
         self.events: deque[Event] = deque(maxlen=1000)
@@ -497,8 +500,27 @@ class Autopilot:
         else:
             self._landed_candidate_since = None
 
+    def _needs_position(self) -> bool:
+        return self.nav_state in _POSITION_MODES or (
+            self.nav_state is NavState.OFFBOARD and isinstance(self.setpoint, PositionSetpoint)
+        )
+
+    def _supervise_position(self) -> None:
+        """PX4's position-loss failsafe: a mode that needs a position lands without one."""
+        if self.position_valid:
+            self._position_lost_since = None
+            return
+        if self._position_lost_since is None:
+            self._position_lost_since = self.t
+        if (self.armed and not self.landed and self._needs_position()
+                and self.t - self._position_lost_since >= POSITION_LOSS_DELAY):
+            self.failsafe = "position lost"
+            self.report("failsafe", "Failsafe: no valid position, action land", 2)
+            self._switch(NavState.LAND)
+
     def _supervise(self) -> None:
         p = self._p
+        self._supervise_position()
         if self.nav_state is NavState.OFFBOARD and not self.offboard_signal_ok():
             if self.armed:
                 self._failsafe_offboard_loss()

@@ -11,6 +11,10 @@ id 0 the API link, 1 the GCS link) and every parser checks what arrives against 
 replay table; refused packets are counted (``signing_refused`` in ``stats``, the reasons in
 ``Signing.counts``) and never reach a handler, nor make their sender a peer.
 
+With link faults (``offboard.faults``: loss, latency, jitter) every datagram sent to a peer and
+every datagram received is lost or held back by the fault model, in vehicle time
+(``fault_lost_out``, ``fault_lost_in``, ``fault_delayed``, ``fault_queue_full`` in ``stats``).
+
 Bad input -- garbage, truncated frames, bad CRCs, unknown message ids, messages the vehicle
 does not handle -- is dropped and counted in ``stats``; a handler that raises is counted and
 the next datagram is served as if nothing happened.
@@ -18,6 +22,8 @@ the next datagram is served as if nothing happened.
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import socket
 from collections import Counter
 from typing import Callable
@@ -25,10 +31,12 @@ from typing import Callable
 from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.errors import InputError
+from offboard.faults import FaultModel
 from offboard.mavlink_datagram import parse_datagram
 from offboard.signing import Signing, refused_by_signing
 
 MAX_PEERS_PER_LINK = 16
+MAX_DELAYED = 20000  # datagrams held back by a latency fault (beyond: lost, counted)
 Address = tuple[str, int]
 Handler = Callable[["Link", Address, object], None]
 
@@ -73,12 +81,17 @@ class Transport:
     """
 
     def __init__(self, system_id: int, component_id: int, stats: Counter, guard,
-                 signing: Signing | None = None) -> None:
+                 signing: Signing | None = None, faults: FaultModel | None = None,
+                 clock: Callable[[], float] | None = None) -> None:
         self.system_id = system_id
         self.component_id = component_id
         self.stats = stats
         self.guard = guard
         self.signing = signing
+        self.faults = faults if faults is not None and faults.spec.link_faults else None
+        self.clock = clock  # vehicle time, for the latency of link faults
+        self._delayed: list = []  # heap of (due, order, inbound?, link, peer, data)
+        self._order = itertools.count()
         self.links: list[Link] = []
         self.dispatch: dict[str, Handler] = {}
         self.last_handler_error = ""
@@ -104,17 +117,54 @@ class Transport:
         for link in self.links:
             frame = self._for_link(link, data)
             for peer in link.peers:
-                try:
-                    link.sock.sendto(frame, peer)
-                except OSError:
-                    self.stats["send_errors"] += 1
+                self._send(link, peer, frame)
         self.stats["sent"] += 1
 
     def reply(self, link: Link, peer: Address, data: bytes) -> None:
+        self._send(link, peer, self._for_link(link, data))
+
+    def _send(self, link: Link, peer: Address, frame: bytes) -> None:
+        if self.faults is not None and self._faulted(False, link, peer, frame):
+            return
         try:
-            link.sock.sendto(self._for_link(link, data), peer)
+            link.sock.sendto(frame, peer)
         except OSError:
             self.stats["send_errors"] += 1
+
+    # ---- link faults
+    def _faulted(self, inbound: bool, link: Link, peer: Address, data: bytes) -> bool:
+        """Lose or hold back one datagram; True if it is not to be handled now."""
+        faults = self.faults
+        if faults.drop():
+            self.stats["fault_lost_in" if inbound else "fault_lost_out"] += 1
+            return True
+        delay = faults.delay()
+        if delay <= 0.0:
+            return False
+        if len(self._delayed) >= MAX_DELAYED:
+            self.stats["fault_queue_full"] += 1
+            return True
+        heapq.heappush(self._delayed, (self.clock() + delay, next(self._order), inbound, link, peer, data))
+        self.stats["fault_delayed"] += 1
+        return True
+
+    def release_delayed(self) -> None:
+        """Send and handle the held-back datagrams that are due now."""
+        delayed = self._delayed
+        if not delayed:
+            return
+        now = self.clock()
+        while delayed and delayed[0][0] <= now:
+            _, _, inbound, link, peer, data = heapq.heappop(delayed)
+            if link not in self.links:
+                continue  # closed meanwhile
+            if inbound:
+                self._receive_now(link, peer, data)
+            else:
+                try:
+                    link.sock.sendto(data, peer)
+                except OSError:
+                    self.stats["send_errors"] += 1
 
     # ---- receiving
     def poll(self) -> int:
@@ -131,6 +181,7 @@ class Transport:
                     break
                 count += 1
                 self.receive(link, peer, data)
+        self.release_delayed()
         return count
 
     def _parser(self, link: Link, peer: Address) -> mavlink.MAVLink:
@@ -148,7 +199,13 @@ class Transport:
         return parser
 
     def receive(self, link: Link, peer: Address, data: bytes) -> None:
-        """One datagram from ``peer`` on ``link``: parse it and dispatch every message in it."""
+        """One datagram from ``peer`` on ``link`` (through the link faults, if any): parse it
+        and dispatch every message in it."""
+        if self.faults is not None and self._faulted(True, link, peer, data):
+            return
+        self._receive_now(link, peer, data)
+
+    def _receive_now(self, link: Link, peer: Address, data: bytes) -> None:
         stats = self.stats
         stats["datagrams"] += 1
         messages, raised, truncated = parse_datagram(self._parser(link, peer), data)
@@ -165,7 +222,8 @@ class Transport:
                 stats["unknown_message"] += 1
                 continue
             if message.get_srcSystem() == self.system_id and message.get_srcComponent() == self.component_id:
-                continue  # our own echo
+                stats["own_id"] += 1  # our own echo, or a sender forging our ids
+                continue
             link.add_peer(peer)
             stats["messages"] += 1
             handler = self.dispatch.get(kind)

@@ -41,16 +41,17 @@ import struct
 import threading
 import time
 from collections import Counter
-from dataclasses import dataclass, field
 from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.errors import InputError
+from offboard.faults import FaultModel
 from offboard.model.params import VehicleParams, load_params
 from offboard.signing import Signing, unsigned_frame
 from offboard.vehicle.autopilot import Event
 from offboard.vehicle.commands import CommandHandlers
+from offboard.vehicle.config import DEFAULT_HOME, VehicleConfig
 from offboard.vehicle.links import Address, Link, Transport, open_link
 from offboard.vehicle.param_protocol import ParameterProtocol
 from offboard.vehicle.setpoint_decoding import SetpointHandlers
@@ -58,48 +59,12 @@ from offboard.vehicle.simulation import SimulatedVehicle
 from offboard.vehicle.telemetry import DEFAULT_RATES_HZ, TelemetryBuilder
 from offboard.vehicle.telemetry_schedule import TelemetrySchedule
 
-DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
 _REFUSAL_COUNTERS = frozenset({
     "bad_data", "truncated", "unknown_message", "wrong_target", "invalid_setpoint",
     "invalid_manual_control", "signing_refused", "unsupported_commands", "unknown_parameter",
     "invalid_parameter", "param_type_mismatch", "arm_disarm_bad_param1", "handler_errors",
+    "fault_lost_in", "fault_lost_out", "fault_queue_full", "setpoint_other_source", "own_id",
 })
-
-
-@dataclass
-class VehicleConfig:
-    vehicle: str | VehicleParams = "x500"
-    speed: float = 1.0  # 0 = as fast as possible
-    lockstep: bool = False
-    home: tuple[float, float, float] = DEFAULT_HOME  # lat [deg], lon [deg], alt AMSL [m]
-    api_address: str = "127.0.0.1"
-    api_port: int = 14540  # where the API link sends; 0 disables the link
-    gcs_address: str = "127.0.0.1"
-    gcs_port: int = 14550  # where the GCS link sends; 0 disables the link
-    bind_address: str = "127.0.0.1"
-    api_bind_port: int = 0  # local port of the API link (0: any free port)
-    gcs_bind_port: int = 0
-    control_rate_hz: float = 250.0
-    physics_rate_hz: float = 1000.0
-    system_id: int = 1
-    component_id: int = 1
-    parameters: dict[str, float] = field(default_factory=dict)  # initial overrides
-    signing_key: bytes | None = None  # MAVLink 2 signing: sign everything, check what is signed
-    require_signing: bool = False  # refuse unsigned packets too (needs signing_key)
-
-    def validated(self) -> "VehicleConfig":
-        if not (self.speed >= 0 and math.isfinite(self.speed)):
-            raise InputError(f"speed {self.speed!r}: must be a finite number >= 0 (0: as fast as possible)")
-        lat, lon, alt = self.home
-        if not (-90 <= lat <= 90 and -180 <= lon <= 180 and math.isfinite(alt)):
-            raise InputError(f"home {self.home!r}: latitude in [-90, 90], longitude in [-180, 180], finite altitude")
-        for name in ("api_port", "gcs_port", "api_bind_port", "gcs_bind_port"):
-            port = getattr(self, name)
-            if not (isinstance(port, int) and 0 <= port <= 65535):
-                raise InputError(f"{name.replace('_', '-')} {port!r}: must be a UDP port 0..65535")
-        if self.require_signing and self.signing_key is None:
-            raise InputError("--require-signing needs --signing-key FILE")
-        return self
 
 
 class VehicleServer:
@@ -110,7 +75,9 @@ class VehicleServer:
         params = config.vehicle if isinstance(config.vehicle, VehicleParams) else load_params(config.vehicle)
         self.params = params
         self.home = tuple(float(v) for v in config.home)
-        self.vehicle = SimulatedVehicle(params, config.control_rate_hz, config.physics_rate_hz)
+        spec = config.faults
+        self.faults = FaultModel(spec, len(params.rotors)) if spec is not None and spec.any else None
+        self.vehicle = SimulatedVehicle(params, config.control_rate_hz, config.physics_rate_hz, faults=self.faults)
         self.autopilot = self.vehicle.autopilot
         for name, value in config.parameters.items():
             problem = self.autopilot.parameters.set(name, value)
@@ -131,7 +98,9 @@ class VehicleServer:
         self._reported_refusals = 0
         self._next_refusal_report = 0.0
         self._lock = threading.RLock()
-        self.transport = Transport(self.system_id, self.component_id, self.stats, self._lock, self.signing)
+        self.transport = Transport(self.system_id, self.component_id, self.stats, self._lock, self.signing,
+                                   self.faults, clock=lambda: self.vehicle.t)
+        self._telemetry_credit: dict[int, float] = {}
         self._open_links()
         self.commands = CommandHandlers(self)
         self.parameter_protocol = ParameterProtocol(self)
@@ -282,6 +251,7 @@ class VehicleServer:
                 vehicle.tick()
                 self._send_due()
             self._drain_events()
+            self.transport.release_delayed()
 
     def _drain_events(self) -> None:
         events = self.autopilot.events
@@ -315,7 +285,16 @@ class VehicleServer:
                 f"refused: {refused or 'none'}; {self.signing_summary()}")
 
     def _send_due(self) -> None:
+        factor = 1.0 if self.faults is None else self.faults.telemetry_factor(self.vehicle.t)
         for message_id in self.schedule.due(self.vehicle.t):
+            if factor < 1.0:
+                # a telemetry rate drop: each stream sends `factor` of its messages, evenly
+                credit = self._telemetry_credit.get(message_id, 0.0) + factor
+                if credit < 1.0:
+                    self._telemetry_credit[message_id] = credit
+                    self.stats["fault_telemetry_skipped"] += 1
+                    continue
+                self._telemetry_credit[message_id] = credit - 1.0
             try:
                 message = self.telemetry.build(message_id)
             except (ValueError, OverflowError, struct.error):  # a non-finite state cannot be packed

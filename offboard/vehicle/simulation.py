@@ -4,11 +4,16 @@ Pure and deterministic like the parts it joins: ``tick()`` runs one control peri
 autopilot at ``control_rate_hz``) and integrates the model over it in ``physics_rate_hz``
 RK4 steps with the motor commands held. The MAVLink server wraps this; tests and benchmarks
 can fly it directly.
+
+With ``faults`` (``offboard.faults.FaultModel``) the motors give what a sagging battery or a
+weak rotor lets them (``applied_commands``, what the model integrates; the autopilot's
+``motor_commands`` stay what it asked for), and a position outage fails the GPS.
 """
 
 from __future__ import annotations
 
 from offboard.errors import InputError
+from offboard.faults import FaultModel, degraded_commands
 from offboard.model.dynamics import Quadrotor
 from offboard.model.params import VehicleParams
 from offboard.model.state import State
@@ -29,6 +34,7 @@ class SimulatedVehicle:
         control_rate_hz: float = 250.0,
         physics_rate_hz: float = 1000.0,
         parameters: Parameters | None = None,
+        faults: FaultModel | None = None,
     ) -> None:
         substeps = physics_rate_hz / control_rate_hz
         if control_rate_hz <= 0 or physics_rate_hz <= 0 or abs(substeps - round(substeps)) > 1e-9 or substeps < 1:
@@ -47,6 +53,10 @@ class SimulatedVehicle:
         self.physics_steps = 0
         self.state: State = self.quadrotor.state
         self.autopilot.observe(self.state)
+        self.faults = faults
+        self.applied_commands: tuple[float, ...] = self.autopilot.motor_commands
+        self._armed_at_seen: float | None = None
+        self._outage = False
 
     @property
     def t(self) -> float:
@@ -58,6 +68,9 @@ class SimulatedVehicle:
         steps = self.substeps if physics_steps is None else physics_steps
         state = self.state
         commands = self.autopilot.step(self.control_dt, state, setpoint, self.quadrotor.quaternion)
+        if self.faults is not None:
+            commands = self._apply_faults(commands)
+        self.applied_commands = commands
         self.quadrotor.step(commands, self.physics_dt, steps)
         self.physics_steps += steps
         state = self.quadrotor.state
@@ -66,6 +79,18 @@ class SimulatedVehicle:
             state = self._crash(state)
         self.state = state
         return state
+
+    def _apply_faults(self, commands: tuple[float, ...]) -> tuple[float, ...]:
+        faults, ap, t = self.faults, self.autopilot, self.t
+        if ap.armed and ap.armed_at != self._armed_at_seen:
+            self._armed_at_seen = ap.armed_at
+            faults.arming(ap.armed_at)
+        outage = faults.position_outage(t) is not None
+        if outage != self._outage:
+            self._outage = outage
+            ap.inject_failure("gps", outage)
+        scales = faults.thrust_scales(t)
+        return commands if all(s == 1.0 for s in scales) else degraded_commands(self.params, commands, scales)
 
     def _crash(self, bad: State) -> State:
         """The model left the numbers (absurd gains, say): the vehicle 'crashes' where it last
@@ -81,7 +106,7 @@ class SimulatedVehicle:
     def hold(self, physics_steps: int = 1) -> State:
         """Integrate ``physics_steps`` more with the motor commands of the last ``tick`` (the
         rest of a control period split up for telemetry faster than the control rate)."""
-        self.quadrotor.step(self.autopilot.motor_commands, self.physics_dt, physics_steps)
+        self.quadrotor.step(self.applied_commands, self.physics_dt, physics_steps)
         self.physics_steps += physics_steps
         state = self.quadrotor.state
         state.t = self.t

@@ -4,6 +4,11 @@ Rates are PX4's onboard (API) link rates, measured on PX4 SITL, in **vehicle** t
 ``--speed 10`` ATTITUDE arrives 1000 times per wall-clock second, 100 per vehicle second.
 Every MAVLink field leaves in NED/FRD through ``offboard.model.frames``; timestamps are
 vehicle time (``time_boot_ms``, ``time_usec``).
+
+The position and velocity sent are the estimator's: the true state, except in a position
+outage (``offboard.faults``) where they dead-reckon away from it, GLOBAL_POSITION_INT is not
+sent and ODOMETRY's reset_counter grows when GPS returns. A sagging battery shows in
+BATTERY_STATUS and SYS_STATUS.
 """
 
 from __future__ import annotations
@@ -75,6 +80,8 @@ FLIGHT_SW_VERSION = (1 << 24) | (14 << 16) | (0 << 8) | 255
 
 
 _FIELD_ENU = frames.ned_to_enu((0.21, 0.0, 0.42))  # Earth's field [G], NED -> ENU
+CELL_FULL_MV = 4050  # 4S LiPo, charged
+CELL_EMPTY_MV = 3500
 _UNKNOWN_COVARIANCE = (math.nan,) + (0.0,) * 20  # MAVLink: NaN first element = unknown
 
 
@@ -126,6 +133,9 @@ class TelemetryBuilder:
             mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
             mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: self.actuator_output_status,
         }
+        self.faults = server.faults
+        self.estimator_resets = 0
+        self._in_outage = False
         self._cache_tick = -1
         self._cache: dict[str, object] = {}
 
@@ -138,18 +148,26 @@ class TelemetryBuilder:
         q_enu_flu = self.vehicle.quadrotor.quaternion
         q_ned = frames.enu_flu_to_ned_frd_quaternion(q_enu_flu)
         roll, pitch, yaw = frames.euler_enu_flu_to_ned_frd(s.roll, s.pitch, s.yaw)
+        x, y, vx, vy = s.x, s.y, s.vx, s.vy
+        if self.faults is not None:
+            error = self.faults.position_error(s.t)
+            if error is not None:
+                x, y, vx, vy = x + error[0], y + error[1], vx + error[2], vy + error[3]
+            elif self._in_outage:
+                self.estimator_resets += 1  # GPS is back: the estimate jumps to the truth
+            self._in_outage = error is not None
         cache = {
             "t": s.t,
             "ms": int(s.t * 1000.0) & 0xFFFFFFFF,
             "us": int(s.t * 1e6),
-            "pos": frames.enu_to_ned((s.x, s.y, s.z)),
-            "vel": frames.enu_to_ned((s.vx, s.vy, s.vz)),
+            "pos": frames.enu_to_ned((x, y, s.z)),
+            "vel": frames.enu_to_ned((vx, vy, s.vz)),
             "q": q_ned,
             "q_enu": q_enu_flu,
             "euler": (roll, pitch, yaw),
             "rates": frames.body_rates_flu_to_frd(s.p, s.q, s.r),
-            "enu": (s.x, s.y, s.z),
-            "vel_enu": (s.vx, s.vy, s.vz),
+            "enu": (x, y, s.z),
+            "vel_enu": (vx, vy, s.vz),
         }
         self._cache, self._cache_tick = cache, tick
         return cache
@@ -212,6 +230,8 @@ class TelemetryBuilder:
 
     def global_position_int(self):
         c = self._converted()
+        if self._in_outage:
+            return None  # PX4 publishes no global position without a valid one
         east, north, up = c["enu"]
         lat, lon, alt = local_to_global(self.home, east, north, up)
         vn, ve, vd = c["vel"]
@@ -242,7 +262,8 @@ class TelemetryBuilder:
             "child_frame_id": mavlink.MAV_FRAME_BODY_FRD, "x": x, "y": y, "z": z, "q": c["q"],
             "vx": vx, "vy": vy, "vz": vz, "rollspeed": p, "pitchspeed": q, "yawspeed": r,
             "pose_covariance": _UNKNOWN_COVARIANCE, "velocity_covariance": _UNKNOWN_COVARIANCE,
-            "reset_counter": 0, "estimator_type": mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT, "quality": 100,
+            "reset_counter": self.estimator_resets & 0xFF, "estimator_type": mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT,
+            "quality": 0 if self._in_outage else 100,
         })
 
     def gps_raw_int(self):
@@ -270,9 +291,17 @@ class TelemetryBuilder:
         if ap.arming_check() is None:
             health |= PREARM_CHECK_BIT
         enabled = present
-        return self.frames.encode_args(mavlink.MAVLink_sys_status_message, 
-            present, enabled, health, 150, 16200, -1, 100, 0, 0, 0, 0, 0, 0
+        cell_mv, remaining = self._battery()
+        return self.frames.encode_args(mavlink.MAVLink_sys_status_message,
+            present, enabled, health, 150, 4 * cell_mv, -1, remaining, 0, 0, 0, 0, 0, 0
         )
+
+    def _battery(self) -> tuple[int, int]:
+        """(cell voltage [mV], remaining [%]) of the 4S pack, sagged by a battery fault."""
+        fraction = 1.0 if self.faults is None else self.faults.voltage_fraction(self.vehicle.t)
+        cell = CELL_FULL_MV * fraction
+        remaining = (cell - CELL_EMPTY_MV) / (CELL_FULL_MV - CELL_EMPTY_MV)
+        return int(round(cell)), int(round(100 * min(1.0, max(0.0, remaining))))
 
     def extended_sys_state(self):
         return self.frames.encode_args(mavlink.MAVLink_extended_sys_state_message, 
@@ -289,10 +318,11 @@ class TelemetryBuilder:
         )
 
     def battery_status(self):
-        cells = [4050] * 4 + [65535] * 6
-        return self.frames.encode_args(mavlink.MAVLink_battery_status_message, 
+        cell_mv, remaining = self._battery()
+        cells = [cell_mv] * 4 + [65535] * 6
+        return self.frames.encode_args(mavlink.MAVLink_battery_status_message,
             0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 32767, cells,
-            -1, -1, -1, 100,
+            -1, -1, -1, remaining,
         )
 
     def altitude(self):

@@ -1,0 +1,49 @@
+"""What a mock vehicle is started with (``VehicleServer(VehicleConfig(...))``), validated."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from offboard.errors import InputError
+from offboard.faults import FaultSpec
+from offboard.model.params import VehicleParams
+
+DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
+
+
+@dataclass
+class VehicleConfig:
+    vehicle: str | VehicleParams = "x500"
+    speed: float = 1.0  # 0 = as fast as possible
+    lockstep: bool = False
+    home: tuple[float, float, float] = DEFAULT_HOME  # lat [deg], lon [deg], alt AMSL [m]
+    api_address: str = "127.0.0.1"
+    api_port: int = 14540  # where the API link sends; 0 disables the link
+    gcs_address: str = "127.0.0.1"
+    gcs_port: int = 14550  # where the GCS link sends; 0 disables the link
+    bind_address: str = "127.0.0.1"
+    api_bind_port: int = 0  # local port of the API link (0: any free port)
+    gcs_bind_port: int = 0
+    control_rate_hz: float = 250.0
+    physics_rate_hz: float = 1000.0
+    system_id: int = 1
+    component_id: int = 1
+    parameters: dict[str, float] = field(default_factory=dict)  # initial overrides
+    signing_key: bytes | None = None  # MAVLink 2 signing: sign everything, check what is signed
+    require_signing: bool = False  # refuse unsigned packets too (needs signing_key)
+    faults: FaultSpec | None = None  # injected faults (offboard.faults)
+
+    def validated(self) -> "VehicleConfig":
+        if not (self.speed >= 0 and math.isfinite(self.speed)):
+            raise InputError(f"speed {self.speed!r}: must be a finite number >= 0 (0: as fast as possible)")
+        lat, lon, alt = self.home
+        if not (-90 <= lat <= 90 and -180 <= lon <= 180 and math.isfinite(alt)):
+            raise InputError(f"home {self.home!r}: latitude in [-90, 90], longitude in [-180, 180], finite altitude")
+        for name in ("api_port", "gcs_port", "api_bind_port", "gcs_bind_port"):
+            port = getattr(self, name)
+            if not (isinstance(port, int) and 0 <= port <= 65535):
+                raise InputError(f"{name.replace('_', '-')} {port!r}: must be a UDP port 0..65535")
+        if self.require_signing and self.signing_key is None:
+            raise InputError("--require-signing needs --signing-key FILE")
+        return self
