@@ -190,12 +190,21 @@ def manual_sticks(message) -> Sticks:
 
 class SetpointHandlers:
     """Handlers of the setpoint and stick messages: decode, then hand to the autopilot; a
-    message that cannot be flown is counted (``invalid_setpoint``) and its reason kept."""
+    message that cannot be flown is counted (``invalid_setpoint``) and its reason kept.
+
+    One sender at a time: the (system, component) whose setpoints the autopilot follows keeps
+    that role while its stream is alive (a setpoint within COM_OF_LOSS_T); setpoints from any
+    other sender meanwhile are refused and counted (``setpoint_other_source``). PX4 follows
+    whoever sends, so two senders interleave there; here the second one takes over only once
+    the first has gone silent.
+    """
 
     def __init__(self, server) -> None:
         self.server = server
         self.autopilot = server.autopilot
         self.last_invalid = ""
+        self.source: tuple[int, int] | None = None  # (system, component) in control
+        self._source_time = -math.inf
 
     def handlers(self) -> dict:
         return {
@@ -205,7 +214,18 @@ class SetpointHandlers:
             "MANUAL_CONTROL": self.on_manual_control,
         }
 
-    def _accept(self, decode, *args) -> None:
+    def _source_may_send(self, source: tuple[int, int]) -> bool:
+        ap = self.autopilot
+        alive = ap.t - self._source_time <= ap.parameters["COM_OF_LOSS_T"]
+        if self.source is not None and source != self.source and alive:
+            self.server.stats["setpoint_other_source"] += 1
+            return False
+        return True
+
+    def _accept(self, message, decode, *args) -> None:
+        source = (message.get_srcSystem(), message.get_srcComponent())
+        if not self.server.for_us(message) or not self._source_may_send(source):
+            return
         try:
             setpoint = decode(*args)
         except InvalidSetpoint as why:
@@ -213,19 +233,17 @@ class SetpointHandlers:
             self.last_invalid = str(why)
             return
         self.autopilot.receive_setpoint(setpoint)
+        self.source, self._source_time = source, self.autopilot.t
         self.server.stats["setpoints"] += 1
 
     def on_set_position_target_local_ned(self, link, peer, message) -> None:
-        if self.server.for_us(message):
-            self._accept(position_setpoint, message, self.server.vehicle.state)
+        self._accept(message, position_setpoint, message, self.server.vehicle.state)
 
     def on_set_attitude_target(self, link, peer, message) -> None:
-        if self.server.for_us(message):
-            self._accept(attitude_or_rates_setpoint, message, self.server.params)
+        self._accept(message, attitude_or_rates_setpoint, message, self.server.params)
 
     def on_set_actuator_control_target(self, link, peer, message) -> None:
-        if self.server.for_us(message):
-            self._accept(actuator_setpoint, message, self.autopilot.rotor_count)
+        self._accept(message, actuator_setpoint, message, self.autopilot.rotor_count)
 
     def on_manual_control(self, link, peer, message) -> None:
         server = self.server
