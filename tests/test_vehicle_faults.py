@@ -222,3 +222,26 @@ def test_one_weak_motor_is_compensated_and_a_failed_one_is_not(peer):
     assert failed.vehicle.applied_commands[0] == 0.0
     assert failed.vehicle.state.z < 2.0 or abs(failed.vehicle.state.r) > 1.0  # a quad cannot hold on three
     failed.close()
+
+
+# ----------------------------------------------------------------------------- through fly
+def test_a_missions_faults_reach_the_embedded_vehicle_and_are_refused_with_connect(tmp_path, capsys):
+    import subprocess
+    import sys
+
+    from offboard.cli import main
+
+    mission = tmp_path / "weak_motor.yaml"
+    mission.write_text("segments:\n  - {type: hover, duration: 3}\n"
+                       "faults: {motor: {rotor: 2, efficiency: 0.75, start: 4}}\n")
+    assert main(["fly", str(mission), "--connect", "udpin://127.0.0.1:0", "--log-dir", str(tmp_path / "x")]) == 2
+    assert "embedded mock vehicle only" in capsys.readouterr().err
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("segments:\n  - {type: hover, duration: 3}\nfaults: {packet_loss: 2}\n")
+    assert main(["check", str(bad)]) == 2
+    assert "faults.packet_loss" in capsys.readouterr().err
+    log_dir = tmp_path / "logs"
+    run_ = subprocess.run([sys.executable, "-m", "offboard.cli", "fly", str(mission), "--speed", "4",
+                           "--log-dir", str(log_dir)], capture_output=True, text=True, timeout=170)
+    assert run_.returncode == 0, run_.stderr[-2000:]
+    assert "faults {'motor': {'rotor': 2, 'efficiency': 0.75, 'start': 4.0}}" in (log_dir / "vehicle.log").read_text()
