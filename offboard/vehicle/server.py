@@ -27,10 +27,12 @@ moves inside ``server.advance(seconds)``.)
 As a process: ``python -m offboard.vehicle --api-port 14540 --gcs-port 0 --speed 5`` (or
 ``quad-offboard vehicle ...``); SIGINT/SIGTERM stop it cleanly.
 
-The rooms: ``links`` (sockets, parsing, dispatch), ``commands`` (COMMAND_LONG/INT, SET_MODE,
-link services), ``param_protocol`` (PARAM_*), ``setpoint_decoding`` (offboard setpoints and
-sticks, with their semantics on the wire), ``telemetry`` and ``telemetry_schedule`` (what is
-sent, and when). Bad input of any kind is dropped and counted in ``stats``; nothing stalls.
+The rooms: ``config`` (VehicleConfig), ``links`` (sockets, parsing, dispatch, signing and
+link faults), ``commands`` (COMMAND_LONG/INT, SET_MODE, link services), ``param_protocol``
+(PARAM_*), ``setpoint_decoding`` (offboard setpoints and sticks, with their semantics on the
+wire), ``telemetry`` and ``telemetry_schedule`` (what is sent, and when). MAVLink 2 signing is
+``offboard.signing``, fault injection ``offboard.faults``. Bad input of any kind is dropped and
+counted in ``stats`` (``link_summary()`` in one line); nothing stalls.
 """
 
 from __future__ import annotations
