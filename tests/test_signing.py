@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import hashlib
+import math
 import os
 import socket
 import subprocess
@@ -288,3 +289,30 @@ def test_fly_with_signing_against_the_embedded_vehicle_that_requires_it(tmp_path
     # every packet the client sent was accepted as signed; none was refused
     summary_line = next(line for line in vehicle_log.splitlines() if "mock vehicle stopped" in line)
     assert "refused 0 unsigned, 0 wrongly signed, 0 replayed" in summary_line
+
+
+async def test_client_link_checks_a_burst_in_arrival_order_and_still_answers_the_newest_sample_first():
+    """The transport handles the newest telemetry sample of a backlog first; with signing the
+    older datagrams must still be checked before it, or their timestamps look replayed."""
+    link = await MavlinkLink.open("udpin://127.0.0.1:0", signing=Signing(KEY))
+    link.priority_ids = frozenset({mavlink.MAVLINK_MSG_ID_ODOMETRY})
+    received = []
+    link.on_message = lambda message, now: received.append(message.get_type())
+    vehicle = mavlink.MAVLink(None, 1, 1)
+    Signing(KEY).sign_with(vehicle)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        frames = [vehicle.heartbeat_encode(2, 12, 0, 0, 3).pack(vehicle) for _ in range(6)]
+        frames.append(vehicle.odometry_encode(0, 1, 8, 0, 0, 0, (1, 0, 0, 0), 0, 0, 0, 0, 0, 0,
+                                              [math.nan] * 21, [math.nan] * 21).pack(vehicle))
+        frames.append(vehicle.heartbeat_encode(2, 12, 0, 0, 3).pack(vehicle))
+        for data in frames:  # all queued before the event loop reads any: one burst
+            sock.sendto(data, ("127.0.0.1", link.local_port))
+        deadline = time.monotonic() + 2.0
+        while len(received) < len(frames) and time.monotonic() < deadline:
+            await asyncio.sleep(0.005)
+        assert received[0] == "ODOMETRY" and len(received) == len(frames)
+        assert link.stats.signing.replayed == 0 and link.stats.largest_burst == len(frames)
+    finally:
+        sock.close()
+        link.close()

@@ -173,6 +173,20 @@ class MavlinkLink:
                 if _message_id(burst[index][0]) in self.priority_ids:
                     first = index
                     break
+        if first is not None and self.signing is not None:
+            # A stream's signing timestamps must grow: the datagrams before the priority one
+            # are checked (parsed) first, in arrival order, and handled after it.
+            checked = [self._parse(item[0]) for item in burst[:first + 1]]
+            self._dispatch(checked[first], *burst[first][1:])
+            self._burst_end()
+            for index in range(first):
+                if self._sock is not None:
+                    self._dispatch(checked[index], *burst[index][1:])
+            for item in burst[first + 1:]:
+                if self._sock is not None:
+                    self._on_datagram(*item)
+            self._burst_end()
+            return
         if first is not None:
             self._on_datagram(*burst[first])
             self._burst_end()
@@ -187,10 +201,16 @@ class MavlinkLink:
             self._call(handler)
 
     def _on_datagram(self, data: bytes, addr, now: float | None = None, unix_time: float | None = None) -> None:
-        now = time.perf_counter() if now is None else now
+        self._dispatch(self._parse(data), addr, now, unix_time)
+
+    def _parse(self, data: bytes) -> list:
         self.stats.datagrams += 1
         messages, raised, truncated = parse_datagram(self._parser, data)
         self.stats.malformed += raised + truncated  # a truncated frame has been dropped
+        return messages
+
+    def _dispatch(self, messages: list, addr, now: float | None = None, unix_time: float | None = None) -> None:
+        now = time.perf_counter() if now is None else now
         for message in messages:
             if message.get_type() == "BAD_DATA":
                 if not refused_by_signing(message):  # (those are counted in stats.signing)
