@@ -303,7 +303,7 @@ def test_with_signing_required_nothing_unsigned_or_replayed_gets_through_while_f
     print(f"\n{len(frames)} frames against a vehicle that requires signing: {server.signing_summary()}")
     assert ap.armed and ap.nav_state is NavState.OFFBOARD and not ap.terminated and abs(s.roll) < 0.1
     assert server.schedule.intervals[mavlink.MAVLINK_MSG_ID_HEARTBEAT] == 1.0  # heartbeat still streams
-    assert c.replayed >= 100 and c.bad_signature >= 100 and c.unsigned_refused >= 400
+    assert c.replayed == 100 and c.bad_signature == 100 and c.unsigned_refused >= 400  # no genuine one refused
     assert server.stats["handler_errors"] == 0 and server.stats["setpoint_other_source"] == 0
     assert c.signed > accepted_before  # the client's fresh setpoints went on being accepted
     assert server.stats["command_400_accepted"] == 1  # the client's own arming, nothing else
