@@ -19,6 +19,7 @@ from missions.schema import (
     CircleSegment, Figure8Segment, Geofence, HoverSegment, Land, Limits, Segment, StepSegment, WaypointsSegment,
 )
 from offboard.errors import InputError
+from offboard.faults import FaultSpec
 from offboard.input_file import quote, shorten
 from offboard.model.params import VehicleParams
 from offboard.trajectory import (
@@ -67,6 +68,7 @@ class Mission:
     source: str = ""
     description: str = ""
     geofence: Geofence = Geofence()
+    faults: FaultSpec | None = None
 
     def replace(self, **changes) -> "Mission":
         return dataclasses.replace(self, **changes)

@@ -17,6 +17,8 @@ Positions are ENU metres about the take-off point (z up).
       - {type: hover, duration: 3}
       - {type: figure8, center: [0, 0, 2], amplitude_x: 2, amplitude_y: 1, period: 8, cycles: 2}
     land: {speed: 0.5}
+    faults: {packet_loss: 0.2, motor: {rotor: 1, efficiency: 0.7, start: 5}}   # optional, the
+                                   # embedded mock injects them (offboard.faults.FaultSpec)
 
 A segment that starts somewhere other than where the previous one ended (position, velocity,
 acceleration, yaw) is entered through a smooth lead-in segment named ``<name>_lead_in``.
@@ -37,6 +39,7 @@ from offboard.control import CONTROLLER_NAMES  # the registry of control laws (r
 from offboard.input_file import join_key_path, quote
 from offboard.model.params import NAME_PATTERN
 
+from offboard.faults import FaultSpec
 SETPOINT_MODES = ("attitude", "rates", "actuators")
 
 # Every number is a strict float (a YAML boolean or a quoted number is refused), finite, and in
@@ -238,6 +241,7 @@ class MissionSpec(_Strict):
     geofence: Geofence = Geofence()
     segments: list[Segment] = Field(min_length=1, max_length=MAX_SEGMENTS)
     land: Land = Land()
+    faults: FaultSpec | None = Field(None, description="faults the embedded mock vehicle injects")
 
     @field_validator("gains")
     @classmethod

@@ -526,7 +526,7 @@ def test_random_well_formed_messages_never_break_the_vehicle():
         crc.accumulate(payload)
         crc.accumulate(bytes((cls.crc_extra,)))
         frame = header + payload + crc.crc.to_bytes(2, "little")
-        server._datagram(link, ("127.0.0.1", 9), frame)
+        server.receive_datagram(link, ("127.0.0.1", 9), frame)
         server.advance(0.004)
         s = server.vehicle.state
         assert all(math.isfinite(v) for v in (s.x, s.y, s.z, s.vx, s.vy, s.vz, s.roll, s.pitch, s.yaw)), cls
@@ -561,3 +561,36 @@ def test_configurable_home_in_global_position_gps_and_home_position():
         server.close()
     finally:
         peer.close()
+
+
+def test_arming_takes_only_param1_zero_or_one(server, peer):
+    for bad in (2.0, 1e30, -1.0, math.nan, math.inf):
+        assert command(server, peer, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, bad) == mavlink.MAV_RESULT_UNSUPPORTED
+        assert not server.autopilot.armed
+    assert server.stats["arm_disarm_bad_param1"] == 5
+    # PX4 rounds param1 (lroundf): 1.4 arms, 0.4 disarms
+    assert command(server, peer, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.4) == mavlink.MAV_RESULT_ACCEPTED
+    assert server.autopilot.armed
+    assert command(server, peer, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.4) == mavlink.MAV_RESULT_ACCEPTED
+    assert not server.autopilot.armed
+
+
+def test_param_set_with_the_wrong_type_changes_nothing(server, peer):
+    as_float_bits = lambda n: struct.unpack("<f", struct.pack("<i", n))[0]
+    # an integer parameter sent as REAL32 (4.0), a float parameter sent as INT32
+    peer.mav.param_set_send(1, 1, b"COM_OBL_RC_ACT", 4.0, mavlink.MAV_PARAM_TYPE_REAL32)
+    peer.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", as_float_bits(3), mavlink.MAV_PARAM_TYPE_INT32)
+    peer.mav.param_set_send(1, 1, b"COM_OBL_RC_ACT", as_float_bits(4), mavlink.MAV_PARAM_TYPE_UINT8)
+    messages = run(server, [peer], 0.06)
+    assert server.autopilot.parameters["COM_OBL_RC_ACT"] == 0
+    assert server.autopilot.parameters["COM_OF_LOSS_T"] == 1.0
+    assert server.stats["param_type_mismatch"] == 3
+    assert last(messages, "PARAM_VALUE") is None  # as PX4: a STATUSTEXT, no PARAM_VALUE
+    texts = [m.text for m in messages if m.get_type() == "STATUSTEXT"]
+    assert any("param types mismatch param: COM_OBL_RC_ACT" in t for t in texts), texts
+    # the right types still work
+    peer.mav.param_set_send(1, 1, b"COM_OBL_RC_ACT", as_float_bits(4), mavlink.MAV_PARAM_TYPE_INT32)
+    peer.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", 3.0, mavlink.MAV_PARAM_TYPE_REAL32)
+    run(server, [peer], 0.06)
+    assert server.autopilot.parameters["COM_OBL_RC_ACT"] == 4
+    assert server.autopilot.parameters["COM_OF_LOSS_T"] == 3.0

@@ -95,7 +95,7 @@ class Event:
     """Something a user wants to see: mode change, arming, failsafe, takeoff, landing."""
 
     t: float
-    kind: str  # "mode", "armed", "disarmed", "failsafe", "takeoff", "landed", "denied", "info"
+    kind: str  # "mode", "armed", "disarmed", "failsafe", "takeoff", "landed", "denied", "info", "link"
     text: str
     severity: int = 6  # MAV_SEVERITY: 6 info, 4 warning, 2 critical
 
@@ -112,7 +112,12 @@ ACCEPTED = Outcome(Result.ACCEPTED)
 _OBL_ACTIONS = {0: "position", 1: "position", 2: "position", 3: "return", 4: "land", 5: "hold",
                 6: "terminate", 7: "disarm"}
 _ARMING_FORBIDDEN = (NavState.LAND, NavState.RTL, NavState.TERMINATION)
+# Modes a disarm falls back from: PX4 returns to the last user-selected mode that allows arming
+# and does not take off (commander's UserModeIntention, "nav state after disarming").
+_NOT_KEPT_AFTER_DISARM = (*_ARMING_FORBIDDEN, NavState.TAKEOFF)
 _LAND_TRIGGER_TIME = 1.0  # s on the ground, still, before "landed"
+POSITION_LOSS_DELAY = 1.0  # s without a valid position before the failsafe (PX4's COM_POS_FS_DELAY)
+_POSITION_MODES = (NavState.LOITER, NavState.POSCTL, NavState.RTL, NavState.TAKEOFF)
 _GROUND_CONTACT_HEIGHT = 0.05  # m above the ground plane
 _TAKEOFF_DETECT_HEIGHT = 0.10  # m
 
@@ -145,9 +150,11 @@ class Autopilot:
         self.t = 0.0
         self.armed = False
         self.nav_state = NavState.LOITER
+        self.mode_after_disarm = NavState.LOITER
         self.failsafe: str | None = None
         self.terminated = False
         self.failed_sensors: set[str] = set()
+        self._position_lost_since: float | None = None
         self.home = home  # ENU [m]
         self.home_yaw = 0.0
         self.events: deque[Event] = deque(maxlen=1000)
@@ -201,8 +208,14 @@ class Autopilot:
                               self.rate_control.control)
 
     # ------------------------------------------------------------------ status
-    def _event(self, kind: str, text: str, severity: int = 6) -> None:
+    def report(self, kind: str, text: str, severity: int = 6) -> None:
+        """Queue an ``Event`` (the server sends it as STATUSTEXT and prints it)."""
         self.events.append(Event(self.t, kind, text, severity))
+
+    def observe(self, state: State) -> None:
+        """The vehicle's state outside ``step`` (at start, after a reset): hold points, arming
+        and mode changes take the position from it."""
+        self._last_state = state
 
     def sensor_healthy(self, sensor: str) -> bool:
         return sensor not in self.failed_sensors
@@ -255,7 +268,7 @@ class Autopilot:
             return ACCEPTED
         reason = self.arming_check()
         if reason is not None and not (force and not self.terminated):
-            self._event("denied", f"Arming denied: {reason}", 4)
+            self.report("denied", f"Arming denied: {reason}", 4)
             return Outcome(Result.DENIED, reason)
         self.armed = True
         self.armed_at = self.t
@@ -267,18 +280,20 @@ class Autopilot:
         self._hold_yaw = s.yaw
         if self.nav_state is NavState.TAKEOFF:
             self._start_takeoff(None)
-        self._event("armed", "Armed")
+        self.report("armed", "Armed")
         return ACCEPTED
 
     def disarm(self, force: bool = False, reason: str = "commanded") -> Outcome:
         if not self.armed:
             return ACCEPTED
         if not self.landed and not force:
-            self._event("denied", "Disarming denied: not landed", 4)
+            self.report("denied", "Disarming denied: not landed", 4)
             return Outcome(Result.DENIED, "not landed")
         self.armed = False
         self.failsafe = None
-        self._event("disarmed", f"Disarmed ({reason})")
+        self.report("disarmed", f"Disarmed ({reason})")
+        if not self.terminated and self.nav_state in _NOT_KEPT_AFTER_DISARM:
+            self._switch(self.mode_after_disarm)
         return ACCEPTED
 
     def set_mode(self, state: NavState) -> Outcome:
@@ -288,13 +303,15 @@ class Autopilot:
         if state is NavState.TERMINATION:
             return Outcome(Result.DENIED, "use DO_FLIGHTTERMINATION")
         if state is NavState.OFFBOARD and not self.offboard_signal_ok():
-            self._event("denied", "Switching to OFFBOARD denied: no offboard setpoints", 4)
+            self.report("denied", "Switching to OFFBOARD denied: no offboard setpoints", 4)
             return Outcome(Result.TEMPORARILY_REJECTED, "no offboard setpoints")
         if not self.position_valid and state is not NavState.OFFBOARD:
             return Outcome(Result.DENIED, "no valid position")
         self.failsafe = None
         if state is NavState.TAKEOFF:
             self._start_takeoff(None)
+        if state not in _NOT_KEPT_AFTER_DISARM:
+            self.mode_after_disarm = state
         self._switch(state)
         return ACCEPTED
 
@@ -330,7 +347,7 @@ class Autopilot:
         if not self.terminated:
             self.terminated = True
             self._switch(NavState.TERMINATION)
-            self._event("failsafe", "Flight termination active", 2)
+            self.report("failsafe", "Flight termination active", 2)
         return ACCEPTED
 
     def inject_failure(self, sensor: str, failed: bool = True) -> Outcome:
@@ -340,7 +357,7 @@ class Autopilot:
             self.failed_sensors.add(sensor)
         else:
             self.failed_sensors.discard(sensor)
-        self._event("info", f"Failure injected: {sensor} {'off' if failed else 'ok'}", 4)
+        self.report("info", f"Failure injected: {sensor} {'off' if failed else 'ok'}", 4)
         return ACCEPTED
 
     def manual_input(self, pitch: float, roll: float, throttle: float, yaw: float) -> None:
@@ -414,7 +431,7 @@ class Autopilot:
             self.position_control.integral[1] = 0.0
             previous = self.nav_state
             self.nav_state = state
-            self._event("mode", f"Mode {previous.px4_name} -> {state.px4_name}")
+            self.report("mode", f"Mode {previous.px4_name} -> {state.px4_name}")
 
     def _start_takeoff(self, altitude: float | None) -> None:
         s = self._last_state
@@ -427,7 +444,7 @@ class Autopilot:
     def _failsafe_offboard_loss(self) -> None:
         action = int(self._p["COM_OBL_RC_ACT"])
         self.failsafe = "offboard signal lost"
-        self._event("failsafe", f"Failsafe: offboard signal lost, action {_OBL_ACTIONS.get(action, 'position')}", 2)
+        self.report("failsafe", f"Failsafe: offboard signal lost, action {_OBL_ACTIONS.get(action, 'position')}", 2)
         if action == 3:
             self._switch(NavState.RTL)
         elif action == 4:
@@ -450,7 +467,7 @@ class Autopilot:
                 self.landed = False
                 self._landed_candidate_since = None
                 self.took_off_since_arming = True
-                self._event("takeoff", "Takeoff detected")
+                self.report("takeoff", "Takeoff detected")
             return
         speed = math.sqrt(s.vx * s.vx + s.vy * s.vy + s.vz * s.vz)
         rotation = math.sqrt(s.p * s.p + s.q * s.q + s.r * s.r)
@@ -469,14 +486,40 @@ class Autopilot:
                 self.landed = True
                 self.landed_since = self.t
                 self._reset_position_control()
-                self._event("landed", "Landing detected")
+                self.report("landed", "Landing detected")
         else:
             self._landed_candidate_since = None
 
+    def _needs_position(self) -> bool:
+        return self.nav_state in _POSITION_MODES or (
+            self.nav_state is NavState.OFFBOARD and isinstance(self.setpoint, PositionSetpoint)
+        )
+
+    def _supervise_position(self) -> None:
+        """PX4's position-loss failsafe: a mode that needs a position lands without one."""
+        if self.position_valid:
+            self._position_lost_since = None
+            return
+        if self._position_lost_since is None:
+            self._position_lost_since = self.t
+        if (self.armed and not self.landed and self._needs_position()
+                and self.t - self._position_lost_since >= POSITION_LOSS_DELAY):
+            self.failsafe = "position lost"
+            self.report("failsafe", "Failsafe: no valid position, action land", 2)
+            self._switch(NavState.LAND)
+
     def _supervise(self) -> None:
         p = self._p
-        if self.armed and self.nav_state is NavState.OFFBOARD and not self.offboard_signal_ok():
-            self._failsafe_offboard_loss()
+        self._supervise_position()
+        if self.nav_state is NavState.OFFBOARD and not self.offboard_signal_ok():
+            if self.armed:
+                self._failsafe_offboard_loss()
+            else:
+                # Disarmed in OFFBOARD and nobody streams: Hold, so that the vehicle is armable
+                # again (PX4 <= 1.13 shows the offboard-loss mode while disarmed too; 1.14+
+                # stays in OFFBOARD and refuses to arm until setpoints flow).
+                self.report("info", "No offboard setpoints while disarmed: Hold")
+                self._switch(NavState.LOITER)
         if self.armed and self.landed:
             if not self.took_off_since_arming:
                 limit = p["COM_DISARM_PRFLT"]

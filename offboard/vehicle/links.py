@@ -1,0 +1,238 @@
+"""The mock vehicle's transport and dispatch: UDP links, per-peer MAVLink parsing, and the table
+that sends each message type to its handler.
+
+Like PX4 SITL the vehicle has up to two links, each a UDP socket bound to a local port and
+sending to a default peer (the API link to 127.0.0.1:14540, the GCS link to 127.0.0.1:14550).
+Every peer that sends a valid MAVLink message to a link's local port becomes a peer of that
+link: telemetry goes to all of them, replies to the one who asked.
+
+With MAVLink 2 signing (``offboard.signing``) every frame leaves signed for its link (link
+id 0 the API link, 1 the GCS link) and every parser checks what arrives against one shared
+replay table; refused packets are counted (``signing_refused`` in ``stats``, the reasons in
+``Signing.counts``) and never reach a handler, nor make their sender a peer.
+
+With link faults (``offboard.faults``: loss, latency, jitter) every datagram sent to a peer and
+every datagram received is lost or held back by the fault model, in vehicle time
+(``fault_lost_out``, ``fault_lost_in``, ``fault_delayed``, ``fault_queue_full`` in ``stats``).
+
+Bad input -- garbage, truncated frames, bad CRCs, unknown message ids, messages the vehicle
+does not handle -- is dropped and counted in ``stats``; a handler that raises is counted and
+the next datagram is served as if nothing happened.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import socket
+from collections import Counter
+from typing import Callable
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from offboard.errors import InputError
+from offboard.faults import FaultModel
+from offboard.mavlink_datagram import parse_datagram
+from offboard.signing import Signing, refused_by_signing
+
+MAX_PEERS_PER_LINK = 16
+MAX_DELAYED = 20000  # datagrams held back by a latency fault (beyond: lost, counted)
+Address = tuple[str, int]
+Handler = Callable[["Link", Address, object], None]
+
+
+class Link:
+    """One UDP socket with its default peer and the peers that have spoken to it."""
+
+    def __init__(self, name: str, sock: socket.socket, default_peer: Address, link_id: int = 0):
+        self.name = name
+        self.sock = sock
+        self.default_peer = default_peer
+        self.link_id = link_id  # MAVLink signing link id
+        self.peers: list[Address] = [default_peer]
+
+    def add_peer(self, address: Address) -> None:
+        if address not in self.peers and len(self.peers) < MAX_PEERS_PER_LINK:
+            self.peers.append(address)
+
+    @property
+    def local_port(self) -> int:
+        return self.sock.getsockname()[1]
+
+
+def open_link(name: str, bind_address: str, bind_port: int, default_peer: Address, link_id: int = 0) -> Link:
+    """A non-blocking UDP link bound to ``bind_address:bind_port`` (0: any free port)."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.bind((bind_address, bind_port))
+    except OSError as error:
+        sock.close()
+        raise InputError(f"{name} link: cannot bind {bind_address}:{bind_port}: {error.strerror}") from None
+    sock.setblocking(False)
+    return Link(name, sock, default_peer, link_id)
+
+
+class Transport:
+    """The links, their parsers and the dispatch table.
+
+    ``dispatch[message type]`` is called as ``handler(link, peer, message)`` for every valid
+    message that is not the vehicle's own echo; ``guard`` (a context manager, the server's lock)
+    is held around each call.
+    """
+
+    def __init__(self, system_id: int, component_id: int, stats: Counter, guard,
+                 signing: Signing | None = None, faults: FaultModel | None = None,
+                 clock: Callable[[], float] | None = None) -> None:
+        self.system_id = system_id
+        self.component_id = component_id
+        self.stats = stats
+        self.guard = guard
+        self.signing = signing
+        self.faults = faults if faults is not None and faults.spec.link_faults else None
+        self.clock = clock  # vehicle time, for the latency of link faults
+        self._delayed: list = []  # heap of (due, order, inbound?, link, peer, data)
+        self._order = itertools.count()
+        self.links: list[Link] = []
+        self.dispatch: dict[str, Handler] = {}
+        self.last_handler_error = ""
+        self._parsers: dict[tuple, mavlink.MAVLink] = {}
+
+    def link(self, name: str) -> Link | None:
+        return next((link for link in self.links if link.name == name), None)
+
+    def close(self) -> None:
+        for link in self.links:
+            try:
+                link.sock.close()
+            except OSError:
+                pass
+        self.links = []
+
+    # ---- sending
+    def _for_link(self, link: Link, data: bytes) -> bytes:
+        return data if self.signing is None else self.signing.sign_frame(data, link.link_id)
+
+    def broadcast(self, data: bytes) -> None:
+        """Send a packed frame to every peer of every link (signed for each link when signing)."""
+        for link in self.links:
+            frame = self._for_link(link, data)
+            for peer in link.peers:
+                self._send(link, peer, frame)
+        self.stats["sent"] += 1
+
+    def reply(self, link: Link, peer: Address, data: bytes) -> None:
+        self._send(link, peer, self._for_link(link, data))
+
+    def _send(self, link: Link, peer: Address, frame: bytes) -> None:
+        if self.faults is not None and self._faulted(False, link, peer, frame):
+            return
+        try:
+            link.sock.sendto(frame, peer)
+        except OSError:
+            self.stats["send_errors"] += 1
+
+    # ---- link faults
+    def _faulted(self, inbound: bool, link: Link, peer: Address, data: bytes) -> bool:
+        """Lose or hold back one datagram; True if it is not to be handled now."""
+        faults = self.faults
+        if faults.drop():
+            self.stats["fault_lost_in" if inbound else "fault_lost_out"] += 1
+            return True
+        delay = faults.delay()
+        if delay <= 0.0:
+            return False
+        if len(self._delayed) >= MAX_DELAYED:
+            self.stats["fault_queue_full"] += 1
+            return True
+        heapq.heappush(self._delayed, (self.clock() + delay, next(self._order), inbound, link, peer, data))
+        self.stats["fault_delayed"] += 1
+        return True
+
+    def release_delayed(self) -> None:
+        """Send and handle the held-back datagrams that are due now."""
+        delayed = self._delayed
+        if not delayed:
+            return
+        now = self.clock()
+        while delayed and delayed[0][0] <= now:
+            _, _, inbound, link, peer, data = heapq.heappop(delayed)
+            if link not in self.links:
+                continue  # closed meanwhile
+            if inbound:
+                self._receive_now(link, peer, data)
+            else:
+                try:
+                    link.sock.sendto(data, peer)
+                except OSError:
+                    self.stats["send_errors"] += 1
+
+    # ---- receiving
+    def poll(self) -> int:
+        """Handle every datagram waiting on the links; returns how many."""
+        count = 0
+        for link in list(self.links):
+            while True:
+                try:
+                    data, peer = link.sock.recvfrom(65535)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    self.stats["receive_errors"] += 1
+                    break
+                count += 1
+                self.receive(link, peer, data)
+        self.release_delayed()
+        return count
+
+    def _parser(self, link: Link, peer: Address) -> mavlink.MAVLink:
+        key = (link.name, peer)
+        parser = self._parsers.get(key)
+        if parser is None:
+            if len(self._parsers) >= 4 * MAX_PEERS_PER_LINK:
+                self._parsers.clear()
+            if self.signing is not None:
+                parser = self.signing.parser(self.system_id, self.component_id)
+            else:
+                parser = mavlink.MAVLink(None, srcSystem=self.system_id, srcComponent=self.component_id)
+                parser.robust_parsing = True
+            self._parsers[key] = parser
+        return parser
+
+    def receive(self, link: Link, peer: Address, data: bytes) -> None:
+        """One datagram from ``peer`` on ``link`` (through the link faults, if any): parse it
+        and dispatch every message in it."""
+        if self.faults is not None and self._faulted(True, link, peer, data):
+            return
+        self._receive_now(link, peer, data)
+
+    def _receive_now(self, link: Link, peer: Address, data: bytes) -> None:
+        stats = self.stats
+        stats["datagrams"] += 1
+        messages, raised, truncated = parse_datagram(self._parser(link, peer), data)
+        if raised:
+            stats["bad_data"] += 1
+        if truncated:  # dropped: a frame never spans datagrams
+            stats["truncated"] += 1
+        for message in messages:
+            kind = message.get_type()
+            if kind == "BAD_DATA":
+                stats["signing_refused" if refused_by_signing(message) else "bad_data"] += 1
+                continue
+            if kind.startswith("UNKNOWN"):
+                stats["unknown_message"] += 1
+                continue
+            if message.get_srcSystem() == self.system_id and message.get_srcComponent() == self.component_id:
+                stats["own_id"] += 1  # our own echo, or a sender forging our ids
+                continue
+            link.add_peer(peer)
+            stats["messages"] += 1
+            handler = self.dispatch.get(kind)
+            if handler is None:
+                stats["ignored_" + kind.lower()] += 1
+                continue
+            try:
+                with self.guard:
+                    handler(link, peer, message)
+            except Exception as error:  # a handler bug must not take the vehicle down
+                stats["handler_errors"] += 1
+                self.last_handler_error = f"{kind}: {error!r}"
