@@ -7,6 +7,7 @@ socket is drained without blocking.
 
 from __future__ import annotations
 
+import json
 import asyncio
 import hashlib
 import math
@@ -289,6 +290,9 @@ def test_fly_with_signing_against_the_embedded_vehicle_that_requires_it(tmp_path
     # every packet the client sent was accepted as signed; none was refused
     summary_line = next(line for line in vehicle_log.splitlines() if "mock vehicle stopped" in line)
     assert "refused 0 unsigned, 0 wrongly signed, 0 replayed" in summary_line
+    # and the client's side: everything the vehicle sent was signed and accepted
+    client = json.loads((log_dir / "summary.json").read_text())["meta"]["link"]["signing"]
+    assert client["signed"] > 1000 and client["unsigned_refused"] == client["bad_signature"] == client["replayed"] == 0
 
 
 async def test_client_link_checks_a_burst_in_arrival_order_and_still_answers_the_newest_sample_first():

@@ -11,6 +11,7 @@ speed. The coroutine ``fly`` only sequences the phases, sends commands and watch
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -657,6 +658,8 @@ class OffboardClient:
         s = self.link.stats
         r.link_stats = {"received": s.messages_received, "sent": s.messages_sent, "malformed": s.malformed,
                         "send_errors": s.send_errors}
+        if s.signing is not None:
+            r.link_stats["signing"] = dataclasses.asdict(s.signing)
 
 
 class _Abort(Exception):
