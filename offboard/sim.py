@@ -115,7 +115,8 @@ def make_mission_controller(mission, controller=None):
     """``None``: the mission's controller and gains; a name: that law (the mission's gains if it
     is the mission's law, else defaults); or a ready Controller. Nominal params: the mission's.
 
-    The law's tilt bound is kept :data:`TILT_MARGIN` below the mission's ``max_tilt``. A bad
+    The law's defaults are those for the mission's setpoint mode and its tilt bound is kept
+    :data:`TILT_MARGIN` below the mission's ``max_tilt``. A bad
     name or gain raises the law's own InputError."""
     from offboard.control import default_gains, make_controller
 
@@ -124,11 +125,11 @@ def make_mission_controller(mission, controller=None):
     name = controller or mission.controller
     gains = dict(mission.gains or {}) if name == mission.controller else {}
     key = _TILT_GAINS.get(name, "max_tilt")
-    law_tilt = gains.get(key, default_gains(name, mission.vehicle)[key])
+    law_tilt = gains.get(key, default_gains(name, mission.vehicle, mission.setpoint)[key])
     ceiling = mission.limits.max_tilt - TILT_MARGIN
     if isinstance(law_tilt, (int, float)) and ceiling > 0.0 and law_tilt > ceiling:
         gains[key] = ceiling
-    return make_controller(name, mission.vehicle, gains or None)
+    return make_controller(name, mission.vehicle, gains or None, mission.setpoint)
 
 
 def simulate(

@@ -120,38 +120,40 @@ def _px4_attitude_rates(q_ned_frd, qd_ned_frd, yaw_rate_ned, gains, yaw_weight):
     return tuple(2.0 * qe[i + 1] * k[i] + down_body[i] * yaw_rate_ned for i in range(3))
 
 
-@pytest.mark.parametrize("attitude, rates", [
-    ((0.0, 0.0, 0.3), (0.4, -0.3, 0.0)),
-    ((0.3, -0.2, 2.0), (-0.6, 0.5, 0.2)),
-    ((-0.25, 0.35, -1.0), (0.2, 0.8, -0.5)),
+@pytest.mark.parametrize("target, now, rates", [
+    ((0.0, 0.0, 0.3), (0.0, 0.0, 0.3), (0.4, -0.3, 0.0)),
+    ((0.3, -0.2, 2.0), (0.25, -0.15, 1.95), (-0.6, 0.5, 0.2)),
+    ((-0.25, 0.35, -1.0), (-0.2, 0.3, -1.0), (0.2, 0.8, -0.5)),
 ])
-def test_led_attitude_makes_px4s_attitude_loop_command_the_laws_body_rates(attitude, rates):
-    """In attitude mode the setpoint is led so that PX4's own P loop (MC_ROLL_P 4, MC_PITCH_P 4,
-    MC_YAW_P 2.8, MC_YAW_WEIGHT 0.4, as PX4 SIH reports) asks for the body rates the law wants."""
+def test_px4s_attitude_loop_on_the_led_setpoint_tracks_the_moving_target(target, now, rates):
+    """In attitude mode the target is led by its own rates over PX4's gains (MC_ROLL_P 4,
+    MC_PITCH_P 4, MC_YAW_P 2.8, MC_YAW_WEIGHT 0.4, as PX4 SIH reports), so PX4's P loop asks for
+    the target's rates plus its own correction K e, not K e alone (which lags the target)."""
     from offboard.link.setpoints import AttitudeLoop
     from offboard.model import frames
-    from offboard.model.state import State
 
     params = load_params("px4_sih")
     encoder = SetpointEncoder("attitude", params)
     encoder.attitude_loop = AttitudeLoop.from_parameters({"MC_ROLL_P": 4.0, "MC_PITCH_P": 4.0, "MC_YAW_P": 2.8})
-    state = State(roll=attitude[0], pitch=attitude[1], yaw=attitude[2])
-    msg = _wire(encoder.encode(MAV, Command(thrust=params.hover_thrust, attitude=(0, 0, 0), body_rates=rates),
-                               9, state))
+    command = Command(thrust=params.hover_thrust, attitude=target, body_rates=(9.0, 9.0, 9.0))
+    command.attitude_rates = rates
+    msg = _wire(encoder.encode(MAV, command, 9))
     assert msg.type_mask == TYPE_MASK_ATTITUDE == 3
-    q_now = frames.attitude_enu_flu_to_ned_frd_quaternion(*attitude)
-    px4_rates = _px4_attitude_rates(q_now, tuple(msg.q), msg.body_yaw_rate, (4.0, 4.0, 2.8), 0.4)
-    assert frames.body_rates_frd_to_flu(*px4_rates) == pytest.approx(rates, abs=0.03)
-    # the heading-rate feed-forward is the law's Euler yaw rate, in NED
-    heading_rate = frames.body_rates_to_euler_rates(*attitude[:2], *rates)[2]
+    q_now = frames.attitude_enu_flu_to_ned_frd_quaternion(*now)
+    q_target = frames.attitude_enu_flu_to_ned_frd_quaternion(*target)
+    led = _px4_attitude_rates(q_now, tuple(msg.q), msg.body_yaw_rate, (4.0, 4.0, 2.8), 0.4)
+    plain = _px4_attitude_rates(q_now, q_target, 0.0, (4.0, 4.0, 2.8), 0.4)
+    expected = tuple(a + b for a, b in zip(frames.body_rates_frd_to_flu(*plain), rates))
+    assert frames.body_rates_frd_to_flu(*led) == pytest.approx(expected, abs=0.06)  # small-angle lead
+    # the heading-rate feed-forward is the target's Euler yaw rate, in NED
+    heading_rate = frames.body_rates_to_euler_rates(*target[:2], *rates)[2]
     assert msg.body_yaw_rate == pytest.approx(-heading_rate, abs=1e-6)
 
 
 def test_without_the_vehicles_gains_the_attitude_target_is_sent_as_it_is():
-    from offboard.model.state import State
-
     params = load_params("px4_sih")
     encoder = SetpointEncoder("attitude", params)
-    msg = _wire(encoder.encode(MAV, Command(thrust=5.0, attitude=(0.0, 0.0, math.pi / 2), body_rates=(1, 1, 1)),
-                               9, State(roll=0.3)))
+    command = Command(thrust=5.0, attitude=(0.0, 0.0, math.pi / 2), body_rates=(1, 1, 1))
+    command.attitude_rates = (1.0, 1.0, 1.0)
+    msg = _wire(encoder.encode(MAV, command, 9))
     assert tuple(msg.q) == pytest.approx((1.0, 0.0, 0.0, 0.0), abs=1e-6) and msg.body_yaw_rate == 0.0

@@ -462,7 +462,7 @@ class OffboardClient:
                 if self.flies_reference:
                     message = self.encoder.encode_reference(mav, reference, stamp_ms)
                 else:
-                    message = self.encoder.encode(mav, command, stamp_ms, state)
+                    message = self.encoder.encode(mav, command, stamp_ms)
                 self._last_command = command
                 self.link.send(message)
                 latency = time.perf_counter() - wall

@@ -37,11 +37,13 @@ def _lookup(name: str):
         ) from None
 
 
-def make_controller(name: str, params, gains: dict | None = None) -> Controller:
-    """A fresh controller ``name`` for the (nominal) vehicle ``params``; ``gains`` override
-    the defaults key by key (nested per channel). Bad name/gain -> InputError naming it."""
+def make_controller(name: str, params, gains: dict | None = None, setpoint: str | None = None) -> Controller:
+    """A fresh controller ``name`` for the (nominal) vehicle ``params``, its defaults for the
+    ``setpoint`` mode it will fly (rates and attitude go through the vehicle's own rate loop);
+    ``gains`` override the defaults key by key (nested per channel). Bad name/gain ->
+    InputError naming it."""
     cls, _ = _lookup(name)
-    return cls(params, gains)
+    return cls(params, gains, setpoint)
 
 
 def gains_model(name: str) -> type[Gains]:
@@ -49,10 +51,10 @@ def gains_model(name: str) -> type[Gains]:
     return _lookup(name)[1]
 
 
-def default_gains(name: str, params=None) -> dict:
+def default_gains(name: str, params=None, setpoint: str | None = None) -> dict:
     """The default gains of controller ``name`` as a plain (nested) dict; with ``params``, the
-    defaults that controller uses on that vehicle (attitude gains slowed for slow motors,
-    see ``common.motor_time_scale``)."""
+    defaults that controller uses on that vehicle and setpoint mode (slowed for slow motors and
+    a slow rate loop, see ``common.inner_loop_scales``)."""
     if params is not None:
-        return make_controller(name, params).gains.model_dump()
+        return make_controller(name, params, setpoint=setpoint).gains.model_dump()
     return gains_model(name)().model_dump()

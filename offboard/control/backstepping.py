@@ -67,6 +67,9 @@ class BacksteppingGains(Gains):
     yaw: BacksteppingChannelGains = _channel(6.0, 8.0, 4.0, 0.05)
     max_tilt: float = Field(math.radians(35.0), gt=0, lt=math.pi / 2, description="tilt bound [rad]")
     estimator: EstimatorGains = Field(default_factory=EstimatorGains, description="online mass/drag/force estimate")
+    feedback_derivative: float = Field(
+        1.0, ge=0, le=1, description="share of the outer feedback's time derivative in the attitude target's rate "
+        "(1: the exact cascade of section 4; less for a slow inner loop, see common.inner_loop_scales)")
     form: Literal["bouabdallah", "paper"] = Field(
         "bouabdallah",
         description="bouabdallah: the 2007 law, V' = -k1 e1^2 - k2 e2^2; paper: section 2.1's final "
@@ -80,9 +83,11 @@ def _slow_down(channel: dict, sigma: float) -> None:
     channel["lam"] *= sigma * sigma
 
 
-def vehicle_defaults(params) -> dict:
-    """The default gains for ``params``: attitude channels slowed for slow motors."""
-    return slowed_defaults(BacksteppingGains, params, _slow_down)
+def vehicle_defaults(params, setpoint: str | None = None) -> dict:
+    """The default gains for ``params``: attitude channels slowed for slow motors; with
+    ``setpoint`` rates or attitude, slowed for the vehicle's own rate loop too
+    (``common.inner_loop_scales``)."""
+    return slowed_defaults(BacksteppingGains, params, _slow_down, setpoint)
 
 
 class BacksteppingChannel(Channel):
@@ -136,8 +141,9 @@ class IntegralBackstepping(CascadeLaw):
 
     name = NAME
 
-    def __init__(self, params, gains: dict | None = None):
-        self.gains = validate_gains(NAME, BacksteppingGains, gains, vehicle_defaults(params))
+    def __init__(self, params, gains: dict | None = None, setpoint: str | None = None):
+        self.gains = validate_gains(NAME, BacksteppingGains, gains, vehicle_defaults(params, setpoint))
         g = self.gains
         channels = {axis: BacksteppingChannel(getattr(g, axis), g.form) for axis in AXES}
-        super().__init__(params, channels, g.max_tilt, estimator=make_estimator(params, g.estimator))
+        super().__init__(params, channels, g.max_tilt, estimator=make_estimator(params, g.estimator),
+                         feedback_derivative=g.feedback_derivative)

@@ -37,6 +37,9 @@ class Command:
     mass_estimate: float = NAN
     drag_estimate: tuple[float, float, float] = (NAN, NAN, NAN)
     force_estimate: tuple[float, float, float] = (NAN, NAN, NAN)
+    # the body rates of the attitude target itself, without the law's attitude feedback (what an
+    # autopilot that closes the attitude loop needs as feed-forward); NaN where the law has none
+    attitude_rates: tuple[float, float, float] = (NAN, NAN, NAN)
 
 
 @runtime_checkable

@@ -13,6 +13,7 @@ Frames as in the paper (section 3): inertial ENU (z up), body FLU, ZYX Euler ang
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from collections.abc import Callable
 from typing import TypeVar
 
@@ -57,13 +58,54 @@ def motor_time_scale(params) -> float:
     return REFERENCE_MOTOR_TAU / tau
 
 
-def slowed_defaults(model: type[Gains], params, slow_down: Callable[[dict, float], None]) -> dict:
-    """The default gains of ``model`` for ``params`` (a plain dict): each attitude channel's
-    gains go through ``slow_down(channel, sigma)`` (in place), sigma = :func:`motor_time_scale`."""
-    gains = model().model_dump()
+# Rates and attitude setpoints go through the autopilot's own body-rate loop, which the laws
+# (designed on torques) assume instantaneous. With a rate loop of first-order time constant tau
+# (``params.rate_loop_time_constant``) the defaults are slowed by sigma = REFERENCE_RATE_LOOP_TAU
+# / tau: the attitude channels by sigma, the position channels by min(1, 4 sigma), and the share
+# of the outer feedback's derivative fed into the attitude target's rate by min(1, 2.5 sigma).
+# Chosen with the linear model of one horizontal axis through a second-order rate loop and a
+# delay (tools/inner_loop_margins.py): on PX4 SIH's loop (17.5 rad/s, damping 0.64, tau 0.075 s)
+# the slowest oscillatory mode keeps a damping ratio of about 0.3 with 15-30 ms of delay, where
+# the torque-level defaults have none.
+REFERENCE_RATE_LOOP_TAU = 0.015
+RATE_LOOP_SETPOINTS = ("attitude", "rates")
+POSITION_AXES = ("x", "y", "z")
+
+
+@dataclass(frozen=True)
+class InnerLoopScales:
+    """How much slower than the x500's torque-level defaults a law flies on a vehicle."""
+
+    attitude: float = 1.0
+    position: float = 1.0
+    feedback_derivative: float = 1.0
+
+
+def inner_loop_scales(params, setpoint: str | None = None) -> InnerLoopScales:
+    """The scales for ``params`` flown with ``setpoint`` (None: torques, the motors alone)."""
     sigma = motor_time_scale(params)
+    tau = getattr(params, "rate_loop_time_constant", None)
+    if setpoint not in RATE_LOOP_SETPOINTS or tau is None or tau <= REFERENCE_RATE_LOOP_TAU:
+        return InnerLoopScales(attitude=sigma)
+    rate_sigma = REFERENCE_RATE_LOOP_TAU / tau
+    return InnerLoopScales(attitude=min(sigma, rate_sigma), position=min(1.0, 4.0 * rate_sigma),
+                           feedback_derivative=min(1.0, 2.5 * rate_sigma))
+
+
+def slowed_defaults(model: type[Gains], params, slow_down: Callable[[dict, float], None],
+                    setpoint: str | None = None) -> dict:
+    """The default gains of ``model`` for ``params`` flown with ``setpoint`` (a plain dict): the
+    attitude and position channels go through ``slow_down(channel, sigma)`` (in place) with the
+    scales of :func:`inner_loop_scales`."""
+    gains = model().model_dump()
+    scales = inner_loop_scales(params, setpoint)
     for axis in ATTITUDE_AXES:
-        slow_down(gains[axis], sigma)
+        slow_down(gains[axis], scales.attitude)
+    if scales.position != 1.0:
+        for axis in POSITION_AXES:
+            slow_down(gains[axis], scales.position)
+    if "feedback_derivative" in gains:
+        gains["feedback_derivative"] = scales.feedback_derivative
     return gains
 
 
@@ -211,7 +253,7 @@ class CascadeLaw:
     name = "cascade"
 
     def __init__(self, params, channels: dict[str, Channel], max_tilt: float, min_thrust_ratio: float = 0.3,
-                 estimator=None):
+                 estimator=None, feedback_derivative: float = 1.0):
         self.params = params
         self.mass = params.mass
         self.gravity = params.gravity
@@ -234,6 +276,7 @@ class CascadeLaw:
         self._yaw = channels["yaw"]
         self.clock = StepClock()
         self.last_thrust = params.hover_thrust
+        self.feedback_derivative = feedback_derivative
 
     def reset(self) -> None:
         for channel in self.channels.values():
@@ -290,9 +333,10 @@ class CascadeLaw:
         yaw_rate_d = reference.yaw_rate
         yaw_acc_d = reference.yaw_acceleration
         # The rotors must also cancel the drag and the force: U1 R e3 = m (a_cmd + g e3) + K v - b.
+        share = self.feedback_derivative
         _, roll_d, pitch_d, roll_rate_d, pitch_rate_d, roll_acc_d, pitch_acc_d = attitude_from_acceleration(
             ax + ux + dx * svx - fx, ay + uy + dy * svy - fy, az + dz * svz,
-            jx + ux_dot + dx * ax_est, jy + uy_dot + dy * ay_est, jz + uz_dot + dz * az_est,
+            jx + share * ux_dot + dx * ax_est, jy + share * uy_dot + dy * ay_est, jz + share * uz_dot + dz * az_est,
             snx, sny, snz, yaw, yaw_rate_d, yaw_acc_d, g, self.max_tilt, self.min_vertical,
         )
 
@@ -313,9 +357,11 @@ class CascadeLaw:
         self.last_thrust = achieved[0]
         if estimator is not None:
             estimator.hold(self.mixer.feasible_commands)
-        # Body-rate target from the virtual Euler rates, omega = T^-1 gamma' (finite everywhere).
+        # Body-rate target from the virtual Euler rates, omega = T^-1 gamma' (finite everywhere),
+        # and the attitude target's own rates (without the attitude feedback).
         rates = body_rates_from_euler_rates(roll, pitch, roll_rate_d + c_roll, pitch_rate_d + c_pitch,
                                             yaw_rate_d + c_yaw)
+        target_rates = body_rates_from_euler_rates(roll, pitch, roll_rate_d, pitch_rate_d, yaw_rate_d)
         # The attitude target for an attitude setpoint: the same thrust axis, expressed with the
         # desired yaw (an autopilot aligns the thrust axis of (roll, pitch, yaw_d) first; the
         # inner law above works with the measured yaw, which is what acts now).
@@ -328,6 +374,7 @@ class CascadeLaw:
             rates,
             {"x": v_x, "y": v_y, "z": v_z, "roll": v_roll, "pitch": v_pitch, "yaw": v_yawc},
         )
+        command.attitude_rates = target_rates
         if not achieved[4]:
             command.feasible = False
             command.given_up = (thrust - achieved[0], tau_x - achieved[1], tau_y - achieved[2], tau_z - achieved[3])

@@ -79,13 +79,17 @@ class FeedbackLinearizationGains(Gains):
     yaw: LqiWeights = _weights((400.0, 400.0, 20.0), 1.0, 0.1)
     max_tilt: float = Field(math.radians(35.0), gt=0, lt=math.pi / 2, description="tilt bound [rad]")
     estimator: EstimatorGains = Field(default_factory=EstimatorGains, description="online mass/drag/force estimate")
+    feedback_derivative: float = Field(
+        1.0, ge=0, le=1, description="share of the outer feedback's time derivative in the attitude target's rate "
+        "(1: the exact cascade of section 4; less for a slow inner loop, see common.inner_loop_scales)")
 
 
-def vehicle_defaults(params) -> dict:
+def vehicle_defaults(params, setpoint: str | None = None) -> dict:
     """The default weights for ``params``: attitude channels slowed for slow motors (time
     scaled by sigma: Q = diag(q_i sigma^6, q_p sigma^4, q_d sigma^2) gives K = (k_i sigma^3,
-    k_p sigma^2, k_d sigma) and closed-loop poles times sigma)."""
-    return slowed_defaults(FeedbackLinearizationGains, params, _slow_down)
+    k_p sigma^2, k_d sigma) and closed-loop poles times sigma); with ``setpoint`` rates or
+    attitude, slowed for the vehicle's own rate loop too (``common.inner_loop_scales``)."""
+    return slowed_defaults(FeedbackLinearizationGains, params, _slow_down, setpoint)
 
 
 def _slow_down(channel: dict, sigma: float) -> None:
@@ -137,11 +141,12 @@ class FeedbackLinearization(CascadeLaw):
 
     name = NAME
 
-    def __init__(self, params, gains: dict | None = None):
-        self.gains = validate_gains(NAME, FeedbackLinearizationGains, gains, vehicle_defaults(params))
+    def __init__(self, params, gains: dict | None = None, setpoint: str | None = None):
+        self.gains = validate_gains(NAME, FeedbackLinearizationGains, gains, vehicle_defaults(params, setpoint))
         g = self.gains
         channels = {axis: LqiChannel(getattr(g, axis)) for axis in AXES}
-        super().__init__(params, channels, g.max_tilt, estimator=make_estimator(params, g.estimator))
+        super().__init__(params, channels, g.max_tilt, estimator=make_estimator(params, g.estimator),
+                         feedback_derivative=g.feedback_derivative)
 
     def decoupling_matrix(self, state) -> np.ndarray:
         """``Lambda_in(x_in)`` of section 4.3.1 (4 x 4; cos(theta) clamped), as the law flies it

@@ -98,7 +98,8 @@ class PX4Cascade:
 
     name = NAME
 
-    def __init__(self, params, gains: dict | None = None):
+    def __init__(self, params, gains: dict | None = None, setpoint: str | None = None):
+        # PX4's defaults whatever the setpoint: the baseline is what a PX4 user flies
         self.gains = g = validate_gains(NAME, PidGains, gains)
         self.params = params
         self.airframe = Airframe(params)

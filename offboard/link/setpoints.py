@@ -4,8 +4,8 @@
   (w, x, y, z) of body FRD relative to NED, the heading rate as ``body_yaw_rate`` (PX4 adds it as
   a feed-forward about the vertical), plus normalised thrust. Without an :class:`AttitudeLoop`
   the quaternion is the Command's attitude target; with one (the vehicle's attitude gains, read
-  from its parameters) it is led so that the vehicle's attitude P loop commands the law's body
-  rates (:func:`led_attitude`).
+  from its parameters) it is led by the target's own rates over the loop's gain, so that the
+  vehicle's attitude P loop tracks the moving target instead of lagging it (:func:`led_attitude`).
 - ``rates``: SET_ATTITUDE_TARGET, type_mask 128 (ignore attitude): body rates FRD from the
   Command's body-rate target, plus normalised thrust.
 - ``position``: SET_POSITION_TARGET_LOCAL_NED with the reference's position, velocity,
@@ -70,37 +70,41 @@ class AttitudeLoop:
         return cls(*gains)
 
 
-def led_attitude(state, body_rates, heading_rate: float, loop: AttitudeLoop):
-    """The FLU->ENU attitude quaternion to send so that the vehicle's attitude P loop commands
-    ``body_rates`` (FLU [rad/s]) from the attitude ``state`` is in, ``heading_rate`` [rad/s,
-    ENU] being sent as its feed-forward.
+def led_attitude(attitude, target_rates, heading_rate: float, loop: AttitudeLoop):
+    """The FLU->ENU quaternion to send for the attitude target ``attitude`` (roll, pitch, yaw)
+    whose own body rates are ``target_rates`` (FLU [rad/s]), ``heading_rate`` [rad/s, ENU]
+    being sent as the loop's feed-forward.
 
-    The loop answers an attitude error ``delta`` (a small rotation vector, body axes) with
-    ``K delta``; so the setpoint is the current attitude turned by ``delta = w / K`` with ``w``
-    the body rates minus the feed-forward's share ``R^T e_up heading_rate``.
+    The vehicle's P loop answers an attitude error ``delta`` (a small rotation vector, body
+    axes) with ``K delta``: on the target itself it would command no rate and lag it by 1/K.
+    So the setpoint is the target turned ahead by ``delta = w / K`` (``w`` the target's rates
+    minus the feed-forward's share ``R^T e_up heading_rate``), and the loop commands ``K e +
+    target_rates``: it tracks the moving target with its own fresh attitude, at its own rate.
     """
-    q = frames.euler_to_quaternion(state.roll, state.pitch, state.yaw)
+    q = frames.euler_to_quaternion(*attitude)
     up_x, up_y, up_z = frames.quaternion_rotate(frames.quaternion_conjugate(q), (0.0, 0.0, 1.0))
-    p, q_rate, r = body_rates
+    p, q_rate, r = target_rates
     delta = ((p - up_x * heading_rate) / loop.roll_p,
              (q_rate - up_y * heading_rate) / loop.pitch_p,
              (r - up_z * heading_rate) / loop.yaw_p)
     return frames.quaternion_multiply(q, frames.quaternion_from_rotation_vector(delta))
 
 
-def attitude_setpoint(command, params: VehicleParams, state=None, loop: AttitudeLoop | None = None
+def attitude_setpoint(command, params: VehicleParams, loop: AttitudeLoop | None = None
                       ) -> tuple[tuple[float, float, float, float], float, float]:
     """(quaternion w, x, y, z NED->FRD, NED heading rate [rad/s], normalised thrust) for
-    SET_ATTITUDE_TARGET type_mask 3; led through ``loop`` when both it and ``state`` are given."""
+    SET_ATTITUDE_TARGET type_mask 3; led through ``loop`` when it is known and the Command has
+    the target's rates (``attitude_rates``)."""
     _check_finite("attitude", command.attitude)
     _check_finite("thrust", (command.thrust,))
-    if loop is None or state is None:
+    rates = command.attitude_rates
+    if loop is None or not all(math.isfinite(v) for v in rates):
         q = frames.attitude_enu_flu_to_ned_frd_quaternion(*command.attitude)
         heading_rate = 0.0
     else:
-        _check_finite("body rates", command.body_rates)
-        heading_rate = frames.body_rates_to_euler_rates(state.roll, state.pitch, *command.body_rates)[2]
-        q = frames.enu_flu_to_ned_frd_quaternion(led_attitude(state, command.body_rates, heading_rate, loop))
+        roll, pitch, _ = command.attitude
+        heading_rate = frames.body_rates_to_euler_rates(roll, pitch, *rates)[2]
+        q = frames.enu_flu_to_ned_frd_quaternion(led_attitude(command.attitude, rates, heading_rate, loop))
     return (tuple(float(v) for v in q), float(frames.yaw_rate_enu_to_ned(heading_rate)),
             float(normalized_from_collective(params, command.thrust)))
 
@@ -114,7 +118,7 @@ def rates_setpoint(command, params: VehicleParams) -> tuple[tuple[float, float, 
 
 
 class SetpointEncoder:
-    """Builds the setpoint message for one mode; ``encode(mav, command, time_boot_ms, state)``.
+    """Builds the setpoint message for one mode; ``encode(mav, command, time_boot_ms)``.
 
     ``attitude_loop`` (attitude mode only) is the vehicle's attitude controller, known once its
     gains have been read; ``target_system``/``target_component`` are set when the autopilot has
@@ -136,9 +140,9 @@ class SetpointEncoder:
             self.mixer = mixer_for(params)  # compiles its kernels now, not in the loop
         self.last_motor_commands: tuple[float, ...] = ()
 
-    def encode(self, mav, command, time_boot_ms: int, state=None):
+    def encode(self, mav, command, time_boot_ms: int):
         if self.mode == "attitude":
-            q, heading_rate, thrust = attitude_setpoint(command, self.params, state, self.attitude_loop)
+            q, heading_rate, thrust = attitude_setpoint(command, self.params, self.attitude_loop)
             return mav.set_attitude_target_encode(
                 time_boot_ms, self.target_system, self.target_component, TYPE_MASK_ATTITUDE,
                 list(q), 0.0, 0.0, heading_rate, thrust,

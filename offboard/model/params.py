@@ -51,6 +51,7 @@ RotorInertia = _number(ge=0, le=1.0)
 Unit = _number(gt=0, le=1.0)  # thrust and moment coefficients
 MotorTimeConstant = _number(ge=0.001, le=2.0)  # at least a millisecond: the mock's physics runs at 1 kHz
 Damping = _number(ge=0, le=100.0)
+RateLoopTimeConstant = _number(ge=0.001, le=2.0)
 
 
 class _Strict(BaseModel):
@@ -115,6 +116,9 @@ class VehicleParams(_Strict):
     motor_tau_down: MotorTimeConstant = Field(description="first-order motor time constant, slowing [s]")
     linear_drag: Damping = Field(0.0, description="translational drag [N/(m/s)]")
     angular_damping: Damping = Field(0.0, description="rotational damping [N m/(rad/s)]")
+    rate_loop_time_constant: RateLoopTimeConstant | None = Field(
+        None, description="first-order time constant of the autopilot's own body-rate loop, as a rates or "
+        "attitude setpoint meets it [s]; the laws slow their defaults for it (None: no slower than the motors)")
 
     @model_validator(mode="after")
     def _can_hover(self) -> "VehicleParams":

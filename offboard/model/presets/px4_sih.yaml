@@ -24,3 +24,8 @@ motor_tau_up: 0.05
 motor_tau_down: 0.05
 linear_drag: 1.0
 angular_damping: 0.025
+# PX4's rate controller on SIH (MC_ROLLRATE_P 0.15, I 0.2, D 0.003, SIH_T_TAU 0.05) answers a
+# body-rate setpoint like a second-order loop of 17-19 rad/s, damping 0.63-0.65 (fitted to
+# vehicle_rates_setpoint -> vehicle_angular_velocity in two SITL ULogs): first-order time
+# constant 2 * damping / frequency = 0.075 s.
+rate_loop_time_constant: 0.075
