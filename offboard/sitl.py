@@ -90,9 +90,12 @@ class Px4Instance:
 
 
 def start(instance: int = 0, speed: float = 1.0, parameters: dict[str, float] | None = None,
-          logging: bool = False) -> Px4Instance:
+          logging: bool = False, niceness: int = 0) -> Px4Instance:
     """Start PX4 SITL instance ``instance`` at ``speed``; ``parameters`` are set at boot
-    (``PX4_PARAM_<NAME>``); without ``logging`` PX4 writes no ULog."""
+    (``PX4_PARAM_<NAME>``); without ``logging`` PX4 writes no ULog. ``niceness`` > 0 runs PX4
+    (all its threads) below the client's priority: on a real vehicle the autopilot has its own
+    processor, while here a client starved by PX4 at ``speed`` times real time answers
+    ``speed`` times later in vehicle time; in lockstep a starved PX4 just runs slower."""
     reason = unavailable_reason()
     if reason:
         raise SitlUnavailable(reason)
@@ -104,8 +107,10 @@ def start(instance: int = 0, speed: float = 1.0, parameters: dict[str, float] | 
         env["PX4_PARAM_SDLOG_BACKEND"] = "0"
     for name, value in (parameters or {}).items():
         env[f"PX4_PARAM_{name}"] = f"{value:g}" if isinstance(value, float) else str(value)
-    run = subprocess.run(["bash", str(bundle / "start.sh"), "-i", str(instance), "--speed", f"{speed:g}"],
-                         capture_output=True, text=True, env=env, timeout=30)
+    command = ["bash", str(bundle / "start.sh"), "-i", str(instance), "--speed", f"{speed:g}"]
+    if niceness > 0:
+        command = ["nice", "-n", str(int(niceness))] + command
+    run = subprocess.run(command, capture_output=True, text=True, env=env, timeout=30)
     if run.returncode != 0:
         raise SitlUnavailable(f"PX4 SITL instance {instance} did not start: {run.stderr.strip()[-500:]}")
     info = dict(line.split("=", 1) for line in run.stdout.splitlines() if "=" in line)

@@ -30,6 +30,7 @@ from offboard import sitl
 from offboard.link.px4 import mode_name
 
 SPEED = 4.0  # PX4 lockstep speed factor: vehicle seconds per wall second
+NICENESS = 10  # PX4 yields the CPU to the client, as an autopilot on its own processor would
 CLI = [sys.executable, "-m", "offboard.cli"]
 MISSIONS = ("hover", "step", "circle", "figure8", "waypoints")
 LAWS = ("backstepping", "sliding_mode", "feedback_linearization")
@@ -48,7 +49,7 @@ pytestmark = [
 @pytest.fixture
 def px4(worker_id):
     index = 0 if worker_id == "master" else int(worker_id.removeprefix("gw"))
-    instance = sitl.start_free(first_instance=3 * index, attempts=3, speed=SPEED)
+    instance = sitl.start_free(first_instance=3 * index, attempts=3, speed=SPEED, niceness=NICENESS)
     try:
         yield instance
     finally:

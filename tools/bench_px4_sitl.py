@@ -78,7 +78,7 @@ def fly_once(job: dict, instance: int, speed: float, workdir: Path) -> dict:
     log_dir = workdir / f"{Path(job['mission']).stem}-{job['law']}-{job['mode']}-{job['flight']}"
     started = time.perf_counter()
     try:
-        px4 = sitl.start_free(first_instance=instance, attempts=2, speed=speed)
+        px4 = sitl.start_free(first_instance=instance, attempts=2, speed=speed, niceness=10)
     except sitl.SitlUnavailable as error:
         return {**job, "outcome": "no px4", "reason": str(error)}
     try:

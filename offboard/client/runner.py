@@ -149,7 +149,7 @@ class OffboardClient:
         self._heartbeat_task: asyncio.Task | None = None
         self._fresh = None  # (State, wall time) of the newest sample not yet answered
         self._first_sample_t: float | None = None  # vehicle time of the first sample while streaming
-        self._sample_count = 0
+        self._first_sample_count = 0
         link.on_message = self._on_message
         link.on_burst_end = self._on_burst_end
         link.priority_ids = frozenset({MSG_ID_ODOMETRY})
@@ -419,7 +419,7 @@ class OffboardClient:
             return
         if self._first_sample_t is None:
             self._first_sample_t = state.t
-        self._sample_count += 1
+            self._first_sample_count = self.telemetry.samples
         self._fresh = (state, wall)
 
     def _on_burst_end(self) -> None:
@@ -625,7 +625,7 @@ class OffboardClient:
         latest = self.telemetry.latest
         if self._first_sample_t is None or latest is None:
             return 0, 0.0
-        return self._sample_count, latest.t - self._first_sample_t
+        return self.telemetry.samples - self._first_sample_count + 1, latest.t - self._first_sample_t
 
     def _notice(self, line: str) -> None:
         self.result.notices.append(line)

@@ -102,6 +102,7 @@ class TelemetryAssembler:
         self._position = None
         self._have_quaternion = False
         self.rejected = 0  # estimator samples with NaN fields or an unknown frame
+        self.samples = 0  # valid estimator samples, the superseded ones included
         self.superseded = 0
         self.on_superseded = None  # called with the vehicle time of each superseded sample
 
@@ -143,6 +144,7 @@ class TelemetryAssembler:
             return None
         if state is None:
             return None
+        self.samples += 1
         if self.latest is not None and state.t <= self.latest.t:
             self.superseded += 1
             if self.on_superseded is not None:
