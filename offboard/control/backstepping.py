@@ -87,7 +87,7 @@ def vehicle_defaults(params, setpoint: str | None = None) -> dict:
     """The default gains for ``params``: attitude channels slowed for slow motors; with
     ``setpoint`` rates or attitude, slowed for the vehicle's own rate loop too
     (``common.inner_loop_scales``)."""
-    return slowed_defaults(BacksteppingGains, params, _slow_down, setpoint)
+    return slowed_defaults(BacksteppingGains, params, _slow_down, setpoint, rate_gain=lambda channel: channel["k1"])
 
 
 class BacksteppingChannel(Channel):

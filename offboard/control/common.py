@@ -60,14 +60,16 @@ def motor_time_scale(params) -> float:
 
 # Rates and attitude setpoints go through the autopilot's own body-rate loop, which the laws
 # (designed on torques) assume instantaneous. With a rate loop of first-order time constant tau
-# (``params.rate_loop_time_constant``) the defaults are slowed by sigma = REFERENCE_RATE_LOOP_TAU
-# / tau: the attitude channels by sigma, the position channels by min(1, 4 sigma), and the share
-# of the outer feedback's derivative fed into the attitude target's rate by min(1, 2.5 sigma).
-# Chosen with the linear model of one horizontal axis through a second-order rate loop and a
-# delay (tools/inner_loop_margins.py): on PX4 SIH's loop (17.5 rad/s, damping 0.64, tau 0.075 s)
-# the slowest oscillatory mode keeps a damping ratio of about 0.3 with 15-30 ms of delay, where
-# the torque-level defaults have none.
+# (``params.rate_loop_time_constant``), sigma = REFERENCE_RATE_LOOP_TAU / tau: the roll and pitch
+# channels are slowed until the gain from their angle error to their virtual rate (what a rates
+# setpoint carries) is RATE_LOOP_ATTITUDE_GAIN x 0.075 s / tau, yaw by sigma, the position
+# channels by min(1, 4 sigma), and the share of the outer feedback's derivative fed
+# into the attitude target's rate is min(1, 2.5 sigma). Chosen with the linear model of one
+# horizontal axis through a second-order rate loop and a delay (tools/inner_loop_margins.py):
+# on PX4 SIH's loop (17.5 rad/s, damping 0.64, tau 0.075 s) the slowest oscillatory mode keeps
+# a damping ratio of about 0.3 with 15-30 ms of delay, where the torque-level defaults have none.
 REFERENCE_RATE_LOOP_TAU = 0.015
+RATE_LOOP_ATTITUDE_GAIN = 2.8  # [1/s] angle error -> virtual rate, at tau = 0.075 s
 RATE_LOOP_SETPOINTS = ("attitude", "rates")
 POSITION_AXES = ("x", "y", "z")
 
@@ -79,6 +81,7 @@ class InnerLoopScales:
     attitude: float = 1.0
     position: float = 1.0
     feedback_derivative: float = 1.0
+    attitude_motors: float = 1.0  # the motors' share alone
 
 
 def inner_loop_scales(params, setpoint: str | None = None) -> InnerLoopScales:
@@ -86,21 +89,29 @@ def inner_loop_scales(params, setpoint: str | None = None) -> InnerLoopScales:
     sigma = motor_time_scale(params)
     tau = getattr(params, "rate_loop_time_constant", None)
     if setpoint not in RATE_LOOP_SETPOINTS or tau is None or tau <= REFERENCE_RATE_LOOP_TAU:
-        return InnerLoopScales(attitude=sigma)
+        return InnerLoopScales(attitude=sigma, attitude_motors=sigma)
     rate_sigma = REFERENCE_RATE_LOOP_TAU / tau
     return InnerLoopScales(attitude=min(sigma, rate_sigma), position=min(1.0, 4.0 * rate_sigma),
-                           feedback_derivative=min(1.0, 2.5 * rate_sigma))
+                           feedback_derivative=min(1.0, 2.5 * rate_sigma), attitude_motors=sigma)
 
 
 def slowed_defaults(model: type[Gains], params, slow_down: Callable[[dict, float], None],
-                    setpoint: str | None = None) -> dict:
+                    setpoint: str | None = None, rate_gain: Callable[[dict], float] | None = None) -> dict:
     """The default gains of ``model`` for ``params`` flown with ``setpoint`` (a plain dict): the
     attitude and position channels go through ``slow_down(channel, sigma)`` (in place) with the
-    scales of :func:`inner_loop_scales`."""
+    scales of :func:`inner_loop_scales`. ``rate_gain(channel)`` is the law's gain from angle
+    error to virtual rate; with a slow rate loop the roll and pitch channels are slowed to
+    :data:`RATE_LOOP_ATTITUDE_GAIN` (scaled for the loop) instead of by the common sigma."""
     gains = model().model_dump()
     scales = inner_loop_scales(params, setpoint)
+    tau = getattr(params, "rate_loop_time_constant", None)
+    limited = scales.position != 1.0 or scales.feedback_derivative != 1.0
     for axis in ATTITUDE_AXES:
-        slow_down(gains[axis], scales.attitude)
+        if limited and rate_gain is not None and axis != "yaw":
+            target = RATE_LOOP_ATTITUDE_GAIN * 0.075 / tau
+            slow_down(gains[axis], min(scales.attitude_motors, target / rate_gain(gains[axis])))
+        else:
+            slow_down(gains[axis], scales.attitude)
     if scales.position != 1.0:
         for axis in POSITION_AXES:
             slow_down(gains[axis], scales.position)

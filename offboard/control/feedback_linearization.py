@@ -89,7 +89,13 @@ def vehicle_defaults(params, setpoint: str | None = None) -> dict:
     scaled by sigma: Q = diag(q_i sigma^6, q_p sigma^4, q_d sigma^2) gives K = (k_i sigma^3,
     k_p sigma^2, k_d sigma) and closed-loop poles times sigma); with ``setpoint`` rates or
     attitude, slowed for the vehicle's own rate loop too (``common.inner_loop_scales``)."""
-    return slowed_defaults(FeedbackLinearizationGains, params, _slow_down, setpoint)
+    return slowed_defaults(FeedbackLinearizationGains, params, _slow_down, setpoint, rate_gain=_rate_gain)
+
+
+def _rate_gain(channel: dict) -> float:
+    """The LQI channel's angle error -> virtual rate gain, k_p / k_d."""
+    k, _ = lqi_channel(*channel["q"], channel["r"])
+    return float(k[1] / k[2])
 
 
 def _slow_down(channel: dict, sigma: float) -> None:
