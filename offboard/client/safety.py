@@ -39,11 +39,12 @@ class LyapunovGrowthMonitor:
     value is the sum of the per-channel V (or half the sum of the squared norms), sampled every
     ``sample_period`` (so one noisy step does not reset the count); the monitor trips when every
     sample over ``growth_time`` was larger than the one before, the total grew by at least
-    ``min_ratio``, and it is above ``floor`` (near zero it is all sensor noise).
+    ``min_ratio``, and it is above ``floor`` (below it the slow wind-up of an integral under a
+    steady disturbance, a weak motor or a sagging battery, is not a loss of control).
     """
 
     def __init__(self, growth_time: float = 2.0, sample_period: float = 0.1, min_ratio: float = 4.0,
-                 floor: float = 1e-2):
+                 floor: float = 0.05):
         self.growth_time = growth_time
         self.sample_period = sample_period
         self.min_ratio = min_ratio
