@@ -264,3 +264,14 @@ def test_with_sysid_only_that_autopilot_is_flown(px4, tmp_path):
     _, err = fly.communicate(timeout=240)
     assert fly.returncode == 0, err[-2000:]
     assert _summary(log_dir)["meta"]["system_id"] == px4.system_id
+
+
+def test_a_second_flight_against_the_same_px4(px4, tmp_path):
+    """PX4 stays in OFFBOARD after the client disarms it there; the next flight takes it back."""
+    for flight in ("first", "second"):
+        log_dir = tmp_path / flight
+        fly = _fly(px4, log_dir, "hover", setpoint="rates")
+        _, err = fly.communicate(timeout=240)
+        assert fly.returncode == 0, f"{flight} flight:\n{err[-2000:]}"
+        assert _summary(log_dir)["meta"]["outcome"] == "done"
+

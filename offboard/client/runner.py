@@ -291,6 +291,7 @@ class OffboardClient:
     async def _preflight(self) -> None:
         self._set_phase(Phase.PREFLIGHT)
         deadline = time.monotonic() + self.options.preflight_timeout
+        left_offboard = False
         while True:
             if self.status.armed:
                 raise _Abort(f"vehicle is already armed (mode {self.status.mode}): someone else is flying it",
@@ -298,6 +299,14 @@ class OffboardClient:
             why = self._not_ready_reason()
             if not why:
                 return
+            if (not left_offboard and not self.status.armable and self.status.in_mode(px4.OFFBOARD)
+                    and self.telemetry.latest is not None):
+                # PX4 (1.14+) stays in OFFBOARD after a disarm there, and without a setpoint
+                # stream its pre-arm check fails: Hold is always allowed while disarmed
+                left_offboard = True
+                self._notice("vehicle disarmed in OFFBOARD without setpoints: switching it to AUTO.LOITER first")
+                await self._command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                    *px4.HOLD, required=False)
             if time.monotonic() > deadline:
                 raise _Abort(f"preflight: vehicle not ready within {self.options.preflight_timeout:g} s: {why}")
             self._check_stop()
