@@ -117,6 +117,21 @@ def test_lyapunov_monitor_trips_on_sustained_growth_only():
     assert 2.0 <= first * 0.01 <= 2.3 and "grew for" in trips[first]
 
 
+def test_the_growth_watch_rests_while_the_landing_crawl_may_meet_the_ground():
+    # the ground holds the vehicle 0.25 m/s above a reference that searches below it: V grows
+    ref_at = lambda t: ReferencePoint(position=(0.0, 0.0, -0.25 * t))
+    grows = lambda t: Command(thrust=9.0, lyapunov={"z": 0.5 * (0.25 * t) ** 2 + 1e-9})
+    flying, crawling = _monitor(), _monitor()
+    tripped = [flying.check(k * 0.01, State(z=0.0), ref_at(k * 0.01), grows(k * 0.01)) for k in range(300)]
+    assert any(r and "grew for" in r for r in tripped)
+    assert all(crawling.check(k * 0.01, State(z=0.0), ref_at(k * 0.01), grows(k * 0.01), contact_expected=True)
+               is None for k in range(300))
+    # the tracking limit still holds in the crawl
+    reason = crawling.check(5.0, State(z=0.0), ReferencePoint(position=(0.0, 0.0, -1.2)), grows(5.0),
+                            contact_expected=True)
+    assert reason and "tracking error 1.20 m" in reason
+
+
 def test_the_loop_follows_telemetry_at_most_at_the_control_rate():
     # telemetry at 1 kHz, control at 250 Hz: one step every 4 ms, nothing missed
     fast = SampleScheduler(250.0)

@@ -137,6 +137,7 @@ class OffboardClient:
         self._timeline = None
         self._t0: float | None = None  # vehicle time at the start of the timeline
         self._start_yaw = 0.0
+        self._crawl_top = math.inf  # height below which the landing's crawl may meet the ground [m]
         self._spool_start: float | None = None
         self._spool_thrust = 0.0
         self._last_command: Command | None = None
@@ -351,6 +352,7 @@ class OffboardClient:
             raise _Abort("vehicle acknowledged arming but does not report armed")
         state = self.telemetry.latest
         self._timeline = self.mission.timeline((state.x, state.y, state.z), state.yaw)
+        self._crawl_top = state.z + self.mission.land.crawl_height
         self.controller.reset()
         self.safety.reset()
         self.touchdown.reset()
@@ -459,7 +461,8 @@ class OffboardClient:
                 if self.flies_reference:
                     reason = self.safety.check(t, state, reference, None, tracking=segment != "takeoff")
                 else:
-                    reason = self.safety.check(t, state, reference, command)
+                    crawling = segment == "land" and reference.position[2] <= self._crawl_top + 1e-6
+                    reason = self.safety.check(t, state, reference, command, contact_expected=crawling)
                 if reason:
                     self._trip = reason
                     return

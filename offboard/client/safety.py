@@ -123,11 +123,15 @@ class SafetyMonitor:
         self.lyapunov.reset()
         self._tilt_since = None
 
-    def check(self, t: float, state, reference, command, tracking: bool = True) -> str | None:
+    def check(self, t: float, state, reference, command, tracking: bool = True,
+              contact_expected: bool = False) -> str | None:
         """The reason to stop, or None. ``command`` None: the vehicle's own controller flies
         the reference (``position`` setpoints), so only the tracking and the tilt are watched;
         ``tracking`` False: the tracking error is not a reason (PX4's own take-off ramp lags
-        any reference by design)."""
+        any reference by design); ``contact_expected``: the landing's crawl, where the ground
+        may hold the vehicle up against a reference that searches below it, a force no law's
+        model has, so V grows by design until touchdown is detected and the growth watch rests
+        (tracking, tilt and finiteness are still watched)."""
         if command is not None and not command_is_finite(command):
             return f"non-finite command from the control law at t = {t:.2f} s"
         error = position_error(state, reference)
@@ -146,5 +150,8 @@ class SafetyMonitor:
         else:
             self._tilt_since = None
         if command is None:
+            return None
+        if contact_expected:
+            self.lyapunov.reset()
             return None
         return self.lyapunov.update(t, command.lyapunov, getattr(command, "error_norms", None))
