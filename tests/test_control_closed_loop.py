@@ -17,6 +17,7 @@ from offboard.control import CONTROLLER_NAMES, default_gains, make_controller
 from offboard.model.dynamics import Quadrotor
 from offboard.model.params import load_params
 from offboard.model.state import State
+from offboard.trajectory import Figure8
 from offboard.trajectory.base import ReferencePoint
 
 X500 = load_params("x500")
@@ -237,3 +238,44 @@ def test_rates_and_attitude_targets_fly_the_circle_through_an_autopilot_loop(nam
     start = State(x=2.0, z=2.0, vy=2.0 * 2.0 * math.pi / 6.0)
     flight = fly_mode(make_controller(name, X500), mode, circle, 6.0, start)
     assert flight.rmse() < bound
+
+
+def fly_slow_rate_loop(controller, reference, duration, start, params, delay_steps=3) -> Flight:
+    """Rates setpoints through a first-order body-rate loop of the vehicle's
+    ``rate_loop_time_constant`` behind ``delay_steps`` control periods of transport delay."""
+    mixer = mixer_for(params)
+    plant = Quadrotor(params, start)
+    tau = params.rate_loop_time_constant
+    flight = Flight()
+    sent = []
+    for i in range(round(duration * RATE)):
+        t = i / RATE
+        state = plant.state
+        ref = reference(t)
+        command = controller.update(t, state, ref)
+        flight.times.append(t)
+        flight.errors.append(math.dist(state.position, ref.position))
+        flight.states.append(state)
+        sent.append(command.body_rates)
+        target = sent.pop(0) if len(sent) > delay_steps else (0.0, 0.0, 0.0)
+        torque = (params.ixx * (target[0] - state.p) / tau, params.iyy * (target[1] - state.q) / tau,
+                  params.izz * (target[2] - state.r) / tau)
+        plant.step(mixer.allocate(command.thrust, torque).commands, 1e-3, steps=4)
+    return flight
+
+
+@pytest.mark.parametrize("name", NONLINEAR)
+def test_the_feedforward_led_by_the_rate_loop_lag_tracks_better_through_it(name):
+    sih = load_params("px4_sih")
+    assert default_gains(name, sih, "rates")["feedforward_lead"] == sih.rate_loop_time_constant
+    assert default_gains(name, sih, "attitude")["feedforward_lead"] == sih.rate_loop_time_constant
+    assert default_gains(name, sih, "actuators")["feedforward_lead"] == 0.0
+    assert default_gains(name, X500, "rates")["feedforward_lead"] == 0.0  # no rate loop given: none assumed
+    path = Figure8((0.0, 0.0, 2.0), 2.0, 1.0, 8.0, 1, 0.0)
+    entry = path.at(0.0)
+    start = State(x=entry.position[0], y=entry.position[1], z=2.0, vx=entry.velocity[0], vy=entry.velocity[1])
+    led = fly_slow_rate_loop(make_controller(name, sih, setpoint="rates"), path.at, 8.0, start, sih)
+    unled = fly_slow_rate_loop(make_controller(name, sih, {"feedforward_lead": 0.0}, setpoint="rates"), path.at, 8.0,
+                               start, sih)
+    # measured on one period after 2 s: 0.5-1.0 cm led, 1.2-2.5 cm without the lead
+    assert led.rmse(start=2.0) < 0.7 * unled.rmse(start=2.0)

@@ -141,11 +141,12 @@ def main() -> int:
         path = _hover_mission(args.hover_floor, workdir)
         cells += [((str(path), "hover"), law, mode) for law in args.laws[:1] for mode in args.modes]
     for flight in range(args.flights):
-        for mission, law, mode in cells:
+        for cell, (mission, law, mode) in enumerate(cells):
             mission, label = mission if isinstance(mission, tuple) else (mission, _label(mission))
             if law == "px4":
                 mission = str(_baseline_mission(mission, workdir))
-            jobs.append({"mission": mission, "mission_label": label, "law": law, "mode": mode, "flight": flight})
+            jobs.append({"mission": mission, "mission_label": label, "law": law, "mode": mode, "flight": flight,
+                         "cell": cell})
     print(f"bench_px4_sitl: {len(jobs)} flights at speed {args.speed:g}, {args.parallel} at once; logs in {workdir}",
           file=sys.stderr)
     results = []
@@ -161,9 +162,10 @@ def main() -> int:
     print()
     print("| mission | law | mode | RMSE cm | max cm | telemetry Hz | latency p50/p99 ms | missed | aborts |")
     print("|---|---|---|---|---|---|---|---|---|")
-    for mission, law, mode in cells:
-        label = mission[1] if isinstance(mission, tuple) else _label(mission)
-        rows = [r for r in results if (r["mission_label"], r["law"], r["mode"]) == (label, law, mode)]
+    for cell, (mission, law, mode) in enumerate(cells):
+        # a mission file shows as its own name (figure8-slow), flown on its bundled namesake's segments
+        label = mission[1] if isinstance(mission, tuple) else Path(mission).stem
+        rows = [r for r in results if r["cell"] == cell]
         done = [r for r in rows if r.get("outcome") == "done"]
         aborts = len(rows) - len(done)
         print(f"| {label} | {law} | {mode} | {_spread([r['rmse'] for r in done], 100)} | "

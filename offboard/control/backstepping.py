@@ -32,7 +32,7 @@ from typing import Literal
 
 from pydantic import Field
 
-from offboard.control.common import AXES, CascadeLaw, Channel, Gains, slowed_defaults, soft_limit, validate_gains
+from offboard.control.common import AXES, CascadeGains, CascadeLaw, Channel, Gains, slowed_defaults, soft_limit, validate_gains
 
 from offboard.control.estimator import EstimatorGains, make_estimator
 
@@ -55,7 +55,7 @@ def _channel(k1, k2, lam, limit, max_rate=math.inf):
     )
 
 
-class BacksteppingGains(Gains):
+class BacksteppingGains(CascadeGains):
     # Tuned on the x500 with tools/bench_controllers.py (figure-8, circle, +30 % mass).
     # The integral limits hold about 1 m/s of virtual velocity (lam * limit) in x, y, z: enough
     # for a 30 % mass error (chi ~ 0.1 m s), small enough not to wind up during a large step.
@@ -67,9 +67,6 @@ class BacksteppingGains(Gains):
     yaw: BacksteppingChannelGains = _channel(6.0, 8.0, 4.0, 0.05)
     max_tilt: float = Field(math.radians(35.0), gt=0, lt=math.pi / 2, description="tilt bound [rad]")
     estimator: EstimatorGains = Field(default_factory=EstimatorGains, description="online mass/drag/force estimate")
-    feedback_derivative: float = Field(
-        1.0, ge=0, le=1, description="share of the outer feedback's time derivative in the attitude target's rate "
-        "(1: the exact cascade of section 4; less for a slow inner loop, see common.inner_loop_scales)")
     form: Literal["bouabdallah", "paper"] = Field(
         "bouabdallah",
         description="bouabdallah: the 2007 law, V' = -k1 e1^2 - k2 e2^2; paper: section 2.1's final "
@@ -146,4 +143,4 @@ class IntegralBackstepping(CascadeLaw):
         g = self.gains
         channels = {axis: BacksteppingChannel(getattr(g, axis), g.form) for axis in AXES}
         super().__init__(params, channels, g.max_tilt, estimator=make_estimator(params, g.estimator),
-                         feedback_derivative=g.feedback_derivative)
+                         feedback_derivative=g.feedback_derivative, feedforward_lead=g.feedforward_lead)

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from collections.abc import Callable
 from typing import TypeVar
 
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 import mixers
 from offboard.control.base import Command
@@ -37,6 +37,18 @@ class Gains(BaseModel):
 
 
 GainsT = TypeVar("GainsT", bound=Gains)
+
+
+class CascadeGains(Gains):
+    """What every law of the section 4 cascade shares about the inner loops it flies through."""
+
+    feedback_derivative: float = Field(
+        1.0, ge=0, le=1, description="share of the outer feedback's time derivative in the attitude target's rate "
+        "(1: the exact cascade of section 4; less for a slow inner loop, see inner_loop_scales)")
+    feedforward_lead: float = Field(
+        0.0, ge=0, le=0.5, description="how far ahead [s] the reference's acceleration and jerk are taken for the "
+        "feed-forward (0: the cascade of section 4; the autopilot's rate loop lag for rates and attitude "
+        "setpoints, see inner_loop_scales)")
 
 
 # The default gains are tuned for the x500, whose motors settle with a mean first-order time
@@ -64,7 +76,8 @@ def motor_time_scale(params) -> float:
 # channels are slowed until the gain from their angle error to their virtual rate (what a rates
 # setpoint carries) is RATE_LOOP_ATTITUDE_GAIN x 0.075 s / tau, yaw by sigma, the position
 # channels by min(1, 4 sigma), and the share of the outer feedback's derivative fed
-# into the attitude target's rate is min(1, 2.5 sigma). Chosen with the linear model of one
+# into the attitude target's rate is min(1, 2.5 sigma), and the feed-forward is taken tau ahead on
+# the reference (the rate loop delays what the attitude target asks by about tau). Chosen with the linear model of one
 # horizontal axis through a second-order rate loop and a delay (tools/inner_loop_margins.py):
 # on PX4 SIH's loop (17.5 rad/s, damping 0.64, tau 0.075 s) the slowest oscillatory mode keeps
 # a damping ratio of about 0.3 with 15-30 ms of delay, where the torque-level defaults have none.
@@ -82,6 +95,7 @@ class InnerLoopScales:
     position: float = 1.0
     feedback_derivative: float = 1.0
     attitude_motors: float = 1.0  # the motors' share alone
+    feedforward_lead: float = 0.0  # [s]
 
 
 def inner_loop_scales(params, setpoint: str | None = None) -> InnerLoopScales:
@@ -92,7 +106,8 @@ def inner_loop_scales(params, setpoint: str | None = None) -> InnerLoopScales:
         return InnerLoopScales(attitude=sigma, attitude_motors=sigma)
     rate_sigma = REFERENCE_RATE_LOOP_TAU / tau
     return InnerLoopScales(attitude=min(sigma, rate_sigma), position=min(1.0, 4.0 * rate_sigma),
-                           feedback_derivative=min(1.0, 2.5 * rate_sigma), attitude_motors=sigma)
+                           feedback_derivative=min(1.0, 2.5 * rate_sigma), attitude_motors=sigma,
+                           feedforward_lead=tau)
 
 
 def slowed_defaults(model: type[Gains], params, slow_down: Callable[[dict, float], None],
@@ -117,6 +132,7 @@ def slowed_defaults(model: type[Gains], params, slow_down: Callable[[dict, float
             slow_down(gains[axis], scales.position)
     if "feedback_derivative" in gains:
         gains["feedback_derivative"] = scales.feedback_derivative
+        gains["feedforward_lead"] = scales.feedforward_lead
     return gains
 
 
@@ -264,7 +280,7 @@ class CascadeLaw:
     name = "cascade"
 
     def __init__(self, params, channels: dict[str, Channel], max_tilt: float, min_thrust_ratio: float = 0.3,
-                 estimator=None, feedback_derivative: float = 1.0):
+                 estimator=None, feedback_derivative: float = 1.0, feedforward_lead: float = 0.0):
         self.params = params
         self.mass = params.mass
         self.gravity = params.gravity
@@ -288,6 +304,7 @@ class CascadeLaw:
         self.clock = StepClock()
         self.last_thrust = params.hover_thrust
         self.feedback_derivative = feedback_derivative
+        self.feedforward_lead = feedforward_lead
 
     def reset(self) -> None:
         for channel in self.channels.values():
@@ -340,9 +357,22 @@ class CascadeLaw:
         ux, ux_dot, _, v_x = self._x.step(px - state.x, vx - svx, ax - ax_est, dt)
         uy, uy_dot, _, v_y = self._y.step(py - state.y, vy - svy, ay - ay_est, dt)
         uz, uz_dot, _, v_z = self._z.step(pz - state.z, vz - svz, az - az_est, dt)
-        az += uz
         yaw_rate_d = reference.yaw_rate
         yaw_acc_d = reference.yaw_acceleration
+        lead = self.feedforward_lead
+        if lead:
+            # The feed-forward as the reference will be ``lead`` ahead (Taylor to the snap): what
+            # the attitude target asks now, an inner loop that lags by about ``lead`` gives then.
+            # The feedback above still acts on the errors of now.
+            half_lead2 = 0.5 * lead * lead
+            ax += jx * lead + snx * half_lead2
+            ay += jy * lead + sny * half_lead2
+            az += jz * lead + snz * half_lead2
+            jx += snx * lead
+            jy += sny * lead
+            jz += snz * lead
+            yaw_rate_d += yaw_acc_d * lead
+        az += uz
         # The rotors must also cancel the drag and the force: U1 R e3 = m (a_cmd + g e3) + K v - b.
         share = self.feedback_derivative
         _, roll_d, pitch_d, roll_rate_d, pitch_rate_d, roll_acc_d, pitch_acc_d = attitude_from_acceleration(

@@ -41,7 +41,7 @@ import math
 import numpy as np
 from pydantic import Field, field_validator
 
-from offboard.control.common import AXES, CascadeLaw, Channel, Gains, slowed_defaults, soft_limit, validate_gains
+from offboard.control.common import AXES, CascadeGains, CascadeLaw, Channel, Gains, slowed_defaults, soft_limit, validate_gains
 from offboard.control.estimator import EstimatorGains, make_estimator
 from offboard.control.lqr import lqi_channel
 from offboard.model import inversion
@@ -69,7 +69,7 @@ def _weights(q, r, limit, max_rate=math.inf):
     return Field(default_factory=lambda: LqiWeights(q=q, r=r, integral_limit=limit, max_rate=max_rate))
 
 
-class FeedbackLinearizationGains(Gains):
+class FeedbackLinearizationGains(CascadeGains):
     # Tuned on the x500 with tools/bench_controllers.py (figure-8, circle, +30 % mass).
     x: LqiWeights = _weights((100.0, 100.0, 4.0), 1.0, 0.25, 2.0)
     y: LqiWeights = _weights((100.0, 100.0, 4.0), 1.0, 0.25, 2.0)
@@ -79,9 +79,6 @@ class FeedbackLinearizationGains(Gains):
     yaw: LqiWeights = _weights((400.0, 400.0, 20.0), 1.0, 0.1)
     max_tilt: float = Field(math.radians(35.0), gt=0, lt=math.pi / 2, description="tilt bound [rad]")
     estimator: EstimatorGains = Field(default_factory=EstimatorGains, description="online mass/drag/force estimate")
-    feedback_derivative: float = Field(
-        1.0, ge=0, le=1, description="share of the outer feedback's time derivative in the attitude target's rate "
-        "(1: the exact cascade of section 4; less for a slow inner loop, see common.inner_loop_scales)")
 
 
 def vehicle_defaults(params, setpoint: str | None = None) -> dict:
@@ -152,7 +149,7 @@ class FeedbackLinearization(CascadeLaw):
         g = self.gains
         channels = {axis: LqiChannel(getattr(g, axis)) for axis in AXES}
         super().__init__(params, channels, g.max_tilt, estimator=make_estimator(params, g.estimator),
-                         feedback_derivative=g.feedback_derivative)
+                         feedback_derivative=g.feedback_derivative, feedforward_lead=g.feedforward_lead)
 
     def decoupling_matrix(self, state) -> np.ndarray:
         """``Lambda_in(x_in)`` of section 4.3.1 (4 x 4; cos(theta) clamped), as the law flies it

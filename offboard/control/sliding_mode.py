@@ -30,7 +30,7 @@ from typing import Literal
 
 from pydantic import Field
 
-from offboard.control.common import AXES, CascadeLaw, Channel, Gains, slowed_defaults, soft_limit, validate_gains
+from offboard.control.common import AXES, CascadeGains, CascadeLaw, Channel, Gains, slowed_defaults, soft_limit, validate_gains
 
 from offboard.control.estimator import EstimatorGains, make_estimator
 
@@ -50,7 +50,7 @@ def _channel(c, q, k, boundary, max_rate=math.inf):
     return Field(default_factory=lambda: SlidingChannelGains(c=c, q=q, k=k, boundary=boundary, max_rate=max_rate))
 
 
-class SlidingModeGains(Gains):
+class SlidingModeGains(CascadeGains):
     # Tuned on the x500 with tools/bench_controllers.py (figure-8, circle, +30 % mass).
     x: SlidingChannelGains = _channel(2.0, 4.0, 1.0, 0.2, 2.0)
     y: SlidingChannelGains = _channel(2.0, 4.0, 1.0, 0.2, 2.0)
@@ -61,9 +61,6 @@ class SlidingModeGains(Gains):
     switching: Literal["sign", "saturation", "tanh"] = "saturation"
     max_tilt: float = Field(math.radians(35.0), gt=0, lt=math.pi / 2, description="tilt bound [rad]")
     estimator: EstimatorGains = Field(default_factory=EstimatorGains, description="online mass/drag/force estimate")
-    feedback_derivative: float = Field(
-        1.0, ge=0, le=1, description="share of the outer feedback's time derivative in the attitude target's rate "
-        "(1: the exact cascade of section 4; less for a slow inner loop, see common.inner_loop_scales)")
 
 
 def _slow_down(channel: dict, sigma: float) -> None:
@@ -138,4 +135,4 @@ class SlidingMode(CascadeLaw):
         g = self.gains
         channels = {axis: SlidingChannel(getattr(g, axis), g.switching) for axis in AXES}
         super().__init__(params, channels, g.max_tilt, estimator=make_estimator(params, g.estimator),
-                         feedback_derivative=g.feedback_derivative)
+                         feedback_derivative=g.feedback_derivative, feedforward_lead=g.feedforward_lead)
