@@ -358,3 +358,29 @@ def test_attitude_target_keeps_the_thrust_axis_under_a_yaw_error(name):
     axis_law = rotation(same_yaw.attitude[0], same_yaw.attitude[1], 0.2)[:, 2]
     assert axis_target == pytest.approx(axis_law, abs=1e-9)
     assert abs(roll_t) + abs(pitch_t) > 0.05
+
+
+@pytest.mark.parametrize("name", ["backstepping", "sliding_mode", "feedback_linearization"])
+def test_a_slow_rate_loop_gives_every_law_the_same_linearised_position_feedback(name):
+    from offboard.control.common import RATE_LOOP_POSITION_FEEDBACK
+
+    sih = load_params("px4_sih")
+    scale = 0.075 / sih.rate_loop_time_constant
+    kp, kd, ki = (RATE_LOOP_POSITION_FEEDBACK[0] * scale**2, RATE_LOOP_POSITION_FEEDBACK[1] * scale,
+                  RATE_LOOP_POSITION_FEEDBACK[2] * scale**3)
+    for setpoint in ("rates", "attitude"):
+        channel = make_controller(name, sih, setpoint=setpoint).channels["y"]
+        channel.reset()
+        stiffness = channel.step(1e-4, 0.0, 0.0, 0.0)[0] / 1e-4
+        channel.reset()
+        damping = channel.step(0.0, 1e-4, 0.0, 0.0)[0] / 1e-4
+        if name == "sliding_mode":  # two real roots c, m with c + m = kd where kp > kd^2 / 4
+            assert damping == pytest.approx(kd, rel=1e-6) and stiffness == pytest.approx(min(kp, kd * kd / 4), rel=1e-6)
+            continue
+        assert (stiffness, damping) == pytest.approx((kp, kd), rel=1e-6)
+        channel.reset()
+        for _ in range(100):  # 1 s of a constant 1 mm error
+            u = channel.step(1e-3, 0.0, 0.0, 0.01)[0]
+        assert (u - kp * 1e-3) / 1e-3 == pytest.approx(ki, rel=0.02)
+    # the torque-level defaults are the law's own
+    assert make_controller(name, sih).gains.x == make_controller(name, X500).gains.x

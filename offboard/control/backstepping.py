@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 from typing import Literal
 
+import numpy as np
 from pydantic import Field
 
 from offboard.control.common import AXES, CascadeGains, CascadeLaw, Channel, Gains, slowed_defaults, soft_limit, validate_gains
@@ -84,7 +85,21 @@ def vehicle_defaults(params, setpoint: str | None = None) -> dict:
     """The default gains for ``params``: attitude channels slowed for slow motors; with
     ``setpoint`` rates or attitude, slowed for the vehicle's own rate loop too
     (``common.inner_loop_scales``)."""
-    return slowed_defaults(BacksteppingGains, params, _slow_down, setpoint, rate_gain=lambda channel: channel["k1"])
+    return slowed_defaults(BacksteppingGains, params, _slow_down, setpoint, rate_gain=lambda channel: channel["k1"],
+                           position_feedback=_position_feedback)
+
+
+def _position_feedback(channel: dict, kp: float, kd: float, ki: float) -> None:
+    """k1, k2, lam whose channel linearises to ``x'' = x_d'' + kp e + kd e' + ki int e``: the
+    expansion ``u = (1 + lam + k1 k2) e + (k1 + k2) e' + k2 lam chi`` matched term by term,
+    a cubic in k2 (``-k2^3 + kd k2^2 + (1 - kp) k2 + ki = 0``); of its roots with k1, k2 > 0 the
+    one with k1 closest to k2."""
+    roots = np.roots((-1.0, kd, 1.0 - kp, ki))
+    k2s = [float(r.real) for r in roots if abs(r.imag) < 1e-9 and 0.0 < r.real < kd]
+    if not k2s:
+        raise ValueError(f"no integral backstepping channel has kp {kp:g}, kd {kd:g}, ki {ki:g}")
+    k2 = min(k2s, key=lambda k: abs((kd - k) - k))
+    channel.update(k1=kd - k2, k2=k2, lam=ki / k2)
 
 
 class BacksteppingChannel(Channel):

@@ -83,6 +83,14 @@ def motor_time_scale(params) -> float:
 # a damping ratio of about 0.3 with 15-30 ms of delay, where the torque-level defaults have none.
 REFERENCE_RATE_LOOP_TAU = 0.015
 RATE_LOOP_ATTITUDE_GAIN = 2.8  # [1/s] angle error -> virtual rate, at tau = 0.075 s
+# The horizontal channels through a slow rate loop get one linearised feedback whatever the law's
+# parametrisation, x''_cmd = x''_d + Kp e + Kd e' + Ki int e: stiffer than the time-scaled
+# torque-level defaults, because what a rates or attitude setpoint flies against on PX4 is
+# EKF2's estimate, which wanders below 1 Hz (the error of a figure-8 on SITL SIH is that
+# wander, random in phase from flight to flight), and only a stiff loop follows it; the derivative
+# gain is held where tools/inner_loop_margins.py keeps the slowest mode's damping at about 0.25
+# with 20 ms of delay (PX4 SITL figure8 RMSE 5-6 cm, from 7-9 cm time-scaled).
+RATE_LOOP_POSITION_FEEDBACK = (19.0, 7.7, 12.6)  # (Kp [1/s^2], Kd [1/s], Ki [1/s^3]) at tau = 0.075 s
 RATE_LOOP_SETPOINTS = ("attitude", "rates")
 POSITION_AXES = ("x", "y", "z")
 
@@ -111,12 +119,15 @@ def inner_loop_scales(params, setpoint: str | None = None) -> InnerLoopScales:
 
 
 def slowed_defaults(model: type[Gains], params, slow_down: Callable[[dict, float], None],
-                    setpoint: str | None = None, rate_gain: Callable[[dict], float] | None = None) -> dict:
+                    setpoint: str | None = None, rate_gain: Callable[[dict], float] | None = None,
+                    position_feedback: Callable[[dict, float, float, float], None] | None = None) -> dict:
     """The default gains of ``model`` for ``params`` flown with ``setpoint`` (a plain dict): the
     attitude and position channels go through ``slow_down(channel, sigma)`` (in place) with the
     scales of :func:`inner_loop_scales`. ``rate_gain(channel)`` is the law's gain from angle
     error to virtual rate; with a slow rate loop the roll and pitch channels are slowed to
-    :data:`RATE_LOOP_ATTITUDE_GAIN` (scaled for the loop) instead of by the common sigma."""
+    :data:`RATE_LOOP_ATTITUDE_GAIN` (scaled for the loop) instead of by the common sigma, and
+    ``position_feedback(channel, kp, kd, ki)`` sets the x and y channels (in place) to the
+    linearised feedback :data:`RATE_LOOP_POSITION_FEEDBACK` (time-scaled for the loop)."""
     gains = model().model_dump()
     scales = inner_loop_scales(params, setpoint)
     tau = getattr(params, "rate_loop_time_constant", None)
@@ -130,6 +141,11 @@ def slowed_defaults(model: type[Gains], params, slow_down: Callable[[dict, float
     if scales.position != 1.0:
         for axis in POSITION_AXES:
             slow_down(gains[axis], scales.position)
+    if limited and position_feedback is not None:
+        time_scale = 0.075 / tau
+        kp, kd, ki = RATE_LOOP_POSITION_FEEDBACK
+        for axis in ("x", "y"):
+            position_feedback(gains[axis], kp * time_scale**2, kd * time_scale, ki * time_scale**3)
     if "feedback_derivative" in gains:
         gains["feedback_derivative"] = scales.feedback_derivative
         gains["feedforward_lead"] = scales.feedforward_lead

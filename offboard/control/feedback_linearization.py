@@ -86,7 +86,19 @@ def vehicle_defaults(params, setpoint: str | None = None) -> dict:
     scaled by sigma: Q = diag(q_i sigma^6, q_p sigma^4, q_d sigma^2) gives K = (k_i sigma^3,
     k_p sigma^2, k_d sigma) and closed-loop poles times sigma); with ``setpoint`` rates or
     attitude, slowed for the vehicle's own rate loop too (``common.inner_loop_scales``)."""
-    return slowed_defaults(FeedbackLinearizationGains, params, _slow_down, setpoint, rate_gain=_rate_gain)
+    return slowed_defaults(FeedbackLinearizationGains, params, _slow_down, setpoint, rate_gain=_rate_gain,
+                           position_feedback=_position_feedback)
+
+
+def _position_feedback(channel: dict, kp: float, kd: float, ki: float) -> None:
+    """The LQI weights whose gains are ``(ki, kp, kd)``: for the chain xi' = e, e'' = u with
+    r = 1 the closed loop's polynomial p(s) = s^3 + kd s^2 + kp s + ki satisfies the spectral
+    factorisation p(s) p(-s) = -s^6 + q_d s^4 - q_p s^2 + q_i, so the weights are
+    q = (ki^2, kp^2 - 2 kd ki, kd^2 - 2 kp)."""
+    weights = (ki * ki, kp * kp - 2.0 * kd * ki, kd * kd - 2.0 * kp)
+    if weights[1] <= 0.0 or weights[2] < 0.0:
+        raise ValueError(f"no LQI weights give kp {kp:g}, kd {kd:g}, ki {ki:g}")
+    channel.update(q=weights, r=1.0)
 
 
 def _rate_gain(channel: dict) -> float:

@@ -74,7 +74,22 @@ def vehicle_defaults(params, setpoint: str | None = None) -> dict:
     """The default gains for ``params``: attitude channels slowed for slow motors; with
     ``setpoint`` rates or attitude, slowed for the vehicle's own rate loop too
     (``common.inner_loop_scales``)."""
-    return slowed_defaults(SlidingModeGains, params, _slow_down, setpoint, rate_gain=lambda channel: channel["c"])
+    return slowed_defaults(SlidingModeGains, params, _slow_down, setpoint, rate_gain=lambda channel: channel["c"],
+                           position_feedback=_position_feedback)
+
+
+def _position_feedback(channel: dict, kp: float, kd: float, ki: float) -> None:
+    """c, q, k whose channel linearises (inside the boundary layer, with m = q + k / boundary)
+    to ``x'' = x_d'' + m c e + (c + m) e'``: c and m the roots of ``s^2 - kd s + kp`` (c the
+    slower), or both kd / 2 where those are complex (the nearest stiffness a surface can give);
+    m split between q and k as in the channel's defaults. The law has no integral (``ki``):
+    the online force estimate takes its place."""
+    disc = kd * kd - 4.0 * kp
+    root = math.sqrt(disc) if disc > 0.0 else 0.0
+    c, m = 0.5 * (kd - root), 0.5 * (kd + root)
+    switching = channel["k"] / channel["boundary"]
+    share = channel["q"] / (channel["q"] + switching)
+    channel.update(c=c, q=m * share, k=m * (1.0 - share) * channel["boundary"])
 
 
 class SlidingChannel(Channel):
