@@ -8,6 +8,7 @@ its message; an aborted flight raises ``FlightAborted`` and exits 1.
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import sys
 
@@ -33,6 +34,13 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def freeze_startup_heap() -> None:
+    """Move every object alive after start-up out of the cyclic collector's reach. The imports
+    (numpy, scipy, pydantic, numba, pymavlink) leave ~130,000 tracked objects, and one full
+    collection of them takes 50-200 ms: a stall of 0.2-0.8 s of vehicle time at --speed 4 in
+    the middle of a flight. After this a full collection walks only what the flight made."""
+    gc.collect()
+    gc.freeze()
 
 
 def one_line(message: str) -> str:

@@ -21,6 +21,7 @@ import sys
 import time
 from pathlib import Path
 
+from offboard.cli import freeze_startup_heap
 from offboard.errors import FlightAborted, InputError
 
 SETPOINT_CHOICES = ("attitude", "rates", "actuators", "position")
@@ -233,6 +234,7 @@ async def _fly(mission, controller, address, mqtt, log_dir: Path, speed: float, 
         client = OffboardClient(link, mission, controller, options=options, flight_log=flight_log,
                                 on_notice=_print_notice)
         state["client"] = client
+        freeze_startup_heap()
         loop.add_signal_handler(signal.SIGINT, client.request_stop)
         loop.add_signal_handler(signal.SIGTERM, client.request_stop, "terminated (SIGTERM): landing")
         def start_bridge(system_id: int):

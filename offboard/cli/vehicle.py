@@ -10,6 +10,7 @@ import argparse
 import os
 import sys
 
+from offboard.cli import freeze_startup_heap
 from offboard.errors import InputError
 
 PX4_API_BIND_PORT = 14580  # PX4 SITL instance 0 listens here for the API link
@@ -179,6 +180,7 @@ def run(args: argparse.Namespace) -> int:
         servers.append(server)
 
     servers: list = []
+    freeze_startup_heap()
     serve_forever(config, on_event, on_ready)
     say("mock vehicle stopped" + (f"; link: {servers[0].link_summary()}" if servers else ""))
     return 0
