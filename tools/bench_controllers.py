@@ -47,7 +47,7 @@ circle = Circle((0.0, 0.0, 2.0), radius=2.0, period=6.0, laps=1000).at
 def heavy_variant(params):
     """``params`` 30 % heavier with 20 % more inertia on every axis (the robustness plant)."""
     return params.with_changes(
-        name=f"{params.name}+30%m+20%I", mass=1.3 * params.mass,
+        name=f"{params.name} heavy +30pc mass +20pc inertia", mass=1.3 * params.mass,
         ixx=1.2 * params.ixx, iyy=1.2 * params.iyy, izz=1.2 * params.izz,
     )
 
