@@ -34,9 +34,8 @@ from typing import Callable
 
 import numpy as np
 
-from offboard.client.landing import TouchdownDetector
+from offboard.client.flight_step import FlightStep
 from offboard.errors import InputError
-from offboard.estimate import ConsistentVelocity
 from offboard.log import FlightLog
 from offboard.model.state import State
 
@@ -132,6 +131,9 @@ def make_mission_controller(mission, controller=None):
     return make_controller(name, mission.vehicle, gains or None, mission.setpoint)
 
 
+SIMULATED_SETPOINTS = ("torques", "attitude", "rates", "actuators", "position")
+
+
 def simulate(
     mission,
     controller=None,
@@ -143,6 +145,10 @@ def simulate(
     seed: int = 0,
     start_yaw: float = 0.0,
     progress: Callable[[float, float], None] | None = None,
+    setpoint: str | None = None,
+    latency: float = 0.0,
+    estimator=None,
+    telemetry_rate_hz: float | None = None,
 ) -> FlightLog:
     """Fly ``mission`` in process; returns the ``FlightLog`` (one row per control step).
 
@@ -152,30 +158,42 @@ def simulate(
     over the first 0.5 s. ``sensor_noise``: a ``SensorNoise`` (or True for the defaults), drawn
     from ``numpy.random.default_rng(seed)``. ``progress(t, duration)`` is called about once per
     simulated second.
-    """
-    from mixers import mixer_for
-    from offboard.model.dynamics import Quadrotor
 
-    if wind is not None and not isinstance(wind, Wind):
+    ``setpoint``: None or ``"torques"`` flies the law's thrust and torques straight through the
+    mixer; ``attitude``, ``rates``, ``actuators`` or ``position`` fly the mission through the
+    mock vehicle's autopilot core (``offboard.sim_vehicle.fly_vehicle``, the code ``quad-offboard vehicle``
+    runs) with that setpoint mode, the setpoint reaching it ``latency`` s after the estimate it
+    answers, the law running on each estimator sample (``telemetry_rate_hz``, default the
+    control rate; ``estimator``: an ``offboard.model.estimator.EstimatorModel`` or None for
+    the exact state; ``sensor_noise`` is added to the estimate).
+    """
+    mode = setpoint or "torques"
+    if mode not in SIMULATED_SETPOINTS:
+        raise InputError(f"setpoint {setpoint!r}: expected one of {', '.join(SIMULATED_SETPOINTS)}")
+    if wind is not None and not hasattr(wind, "force"):
         wind = Wind(velocity=tuple(float(v) for v in wind))  # a steady wind from t = 0
     if sensor_noise is True:
         sensor_noise = SensorNoise()
+    if mode != "torques":
+        from offboard.sim_vehicle import fly_vehicle
+
+        return fly_vehicle(mission, mode, controller, plant_params, physics_dt, control_rate_hz, wind, seed,
+                           start_yaw, progress, latency, estimator, telemetry_rate_hz, sensor_noise)
+    from mixers import mixer_for
+    from offboard.model.dynamics import Quadrotor
 
     rate = float(control_rate_hz or mission.control_rate_hz)
     substeps = _substeps(physics_dt, rate)
     control_dt = substeps * physics_dt
-    try:
-        law = make_mission_controller(mission, controller)
-    except InputError as error:
-        raise InputError(f"{mission.source}: controller / gains: {error}") from None
-    law.reset()
-    hold_estimates = getattr(law, "hold_estimates", None)
+    law = _mission_law(mission, controller)
     nominal = mission.vehicle
     plant = plant_params or nominal
     mixer = mixer_for(nominal)
     quad = Quadrotor(plant, State(), ground=True)
     timeline = mission.timeline((0.0, 0.0, 0.0), start_yaw)
     steps = int(math.floor(timeline.duration / control_dt + 1e-9)) + 1
+    flight = FlightStep(law, nominal)  # what the offboard client feeds its law, too
+    flight.start(timeline, mission.land.crawl_height)
 
     noise = None
     if sensor_noise is not None:
@@ -183,8 +201,6 @@ def simulate(
         noise = noise.tolist()  # plain floats in the loop
     zero_force = (0.0, 0.0, 0.0)
     linear_drag = plant.linear_drag
-    touchdown = TouchdownDetector(nominal.hover_thrust)
-    velocity_filter = ConsistentVelocity()  # what the offboard client feeds its law, too
 
     log: FlightLog | None = None
     diverged = ""
@@ -203,9 +219,8 @@ def simulate(
             seen = State(t, state.x + n[0], state.y + n[1], state.z + n[2], state.vx + n[3], state.vy + n[4],
                          state.vz + n[5], state.roll + n[6], state.pitch + n[7], state.yaw + n[8],
                          state.p + n[9], state.q + n[10], state.r + n[11])
-        seen = velocity_filter.update(seen)
-        segment, reference = timeline.at(t)
-        command = law.update(t, seen, reference)
+        step = flight.update(t, seen)
+        segment, reference, command = step.segment, step.reference, step.command
         if log is None:
             log = FlightLog(motor_count=len(plant.rotors), lyapunov_keys=tuple(command.lyapunov),
                             error_keys=tuple(command.error_norms))
@@ -216,11 +231,8 @@ def simulate(
             diverged = f"t = {t:.3f} s: {error}"
             break
         log.record(t, segment, state, reference, command, motors)
-        if segment == "land":
-            if hold_estimates is not None:
-                hold_estimates(True)  # as the offboard client does: contact is not in the model
-            if touchdown.update(t, seen, reference, command.thrust, None):
-                break  # on the ground: the flight ends as the offboard client ends it
+        if flight.land(step):
+            break  # on the ground: the flight ends as the offboard client ends it
         if abs(state.x) + abs(state.y) + abs(state.z) > 1e3 or not math.isfinite(state.x + state.roll + state.p):
             diverged = f"t = {t:.3f} s: state left the flight volume or is not finite"
             break
@@ -232,10 +244,31 @@ def simulate(
             progress(t, timeline.duration)
             next_progress += 1.0
     finished = time.perf_counter()
-    wall = finished - started
-    steady = finished - warm  # steps 1..k simulated k * control_dt = t seconds
     if progress is not None:
         progress(min(t, timeline.duration), timeline.duration)
+    log.meta = _meta(mission, log, law, plant, timeline, t, finished - started, finished - warm, diverged,
+                     flight.touchdown.touched, physics_dt=physics_dt, control_rate_hz=rate, setpoint="torques",
+                     wind=_describe(wind), sensor_noise=None if sensor_noise is None else asdict(sensor_noise),
+                     seed=seed)
+    return log
+
+
+def _describe(thing):
+    if thing is None:
+        return None
+    describe = getattr(thing, "describe", None)
+    return describe() if describe is not None else asdict(thing)
+
+
+def _mission_law(mission, controller):
+    try:
+        return make_mission_controller(mission, controller)
+    except InputError as error:
+        raise InputError(f"{mission.source}: controller / gains: {error}") from None
+
+
+def _meta(mission, log, law, plant, timeline, t, wall, steady, diverged, touched, **settings) -> dict:
+    """The run's ``log.meta``: settings, timing, the mission limits the flight went beyond."""
     values = log.array()
     columns = log.layout.numeric_columns
     worst_error = float(np.max(values[:, columns.index("error")]))
@@ -244,28 +277,25 @@ def simulate(
     exceeded = [name for name, value, limit in (
         ("max_position_error", worst_error, mission.limits.max_position_error),
         ("max_tilt", worst_tilt, mission.limits.max_tilt)) if value > limit]
-    log.meta = {
+    nominal = mission.vehicle
+    return {
         "mission": mission.name,
         "source": mission.source,
         "controller": getattr(law, "name", type(law).__name__),
         "vehicle": nominal.name,
         "plant": plant.name,
         "plant_differs": plant != nominal,
-        "setpoint": mission.setpoint,
-        "physics_dt": physics_dt,
-        "control_rate_hz": rate,
-        "wind": None if wind is None else asdict(wind),
-        "sensor_noise": None if sensor_noise is None else asdict(sensor_noise),
-        "seed": seed,
+        "mission_setpoint": mission.setpoint,
+        **settings,
         "duration": timeline.duration,
         "simulated": t,
         "wall_time": wall,
+        # steps 1..k simulated k * control_dt = t seconds (the first may include numba's compilation)
         "real_time_factor": t / steady if steady > 0 else math.inf,
         "diverged": diverged or None,
         "max_position_error": worst_error,
         "max_tilt": worst_tilt,
         "limits_exceeded": exceeded,  # the mission limits the offboard client would abort on
         "segments": [[name, start, duration] for name, start, duration in timeline.segments],
-        "touchdown": touchdown.touched or None,
+        "touchdown": touched or None,
     }
-    return log

@@ -1,6 +1,11 @@
 """``quad-offboard simulate MISSION``: fly a mission in process and log it.
 
     quad-offboard simulate figure8 [--controller NAME] [--vehicle PRESET|FILE] [--log-dir DIR] [--plot]
+                                   [--setpoint MODE] [--latency S] [--estimator ideal|px4_sih|FILE]
+
+``--setpoint`` (default: the mission's) flies the mission through the mock vehicle's autopilot
+(``offboard.sim_vehicle``); ``torques`` flies the law's thrust and torques straight through the
+mixer (ideal inner loops).
 
 Writes ``DIR/flight.csv`` and ``DIR/summary.json`` (default ``logs/<mission>-<timestamp>``),
 prints the position RMSE and max error per segment (a rich table and progress bar on a
@@ -21,6 +26,8 @@ CONTROLLERS = ("backstepping", "sliding_mode", "feedback_linearization", "pid")
 
 
 def register(subparsers) -> None:
+    from offboard.sim import SIMULATED_SETPOINTS
+
     parser = subparsers.add_parser("simulate", help="fly a mission in the in-process simulator")
     parser.add_argument("mission", metavar="MISSION", help="bundled mission name, mission.yaml or .plan file")
     parser.add_argument("--controller", choices=CONTROLLERS, help="control law (default: the mission's)")
@@ -31,7 +38,12 @@ def register(subparsers) -> None:
     parser.add_argument("--physics-dt", type=float, default=1e-3, metavar="S", help="RK4 step (default 0.001 s)")
     parser.add_argument("--wind", metavar="VE,VN,VU", help="steady wind, ENU air velocity [m/s], e.g. 3,0,0")
     parser.add_argument("--noise", action="store_true", help="add the default sensor noise to what the law sees")
-    parser.add_argument("--seed", type=int, default=0, help="random seed of the sensor noise")
+    parser.add_argument("--seed", type=int, default=0, help="random seed of the sensor noise, estimator and turbulence")
+    parser.add_argument("--setpoint", choices=SIMULATED_SETPOINTS,
+                        help="setpoint mode flown through the mock vehicle's autopilot (default: the mission's); "
+                             "torques: the law's thrust and torques through the mixer, no vehicle loops")
+    parser.add_argument("--latency", type=float, default=0.0, metavar="S",
+                        help="link latency from an estimate to its setpoint reaching the vehicle (default 0)")
     parser.set_defaults(func=run)
 
 
@@ -64,11 +76,14 @@ def run(args) -> int:
             wind = ()
         if len(wind) != 3:
             raise InputError(f"--wind {args.wind!r}: expected three numbers VE,VN,VU [m/s]")
+    setpoint = args.setpoint or mission.setpoint
     options = {"physics_dt": args.physics_dt, "control_rate_hz": args.rate, "wind": wind,
-               "sensor_noise": True if args.noise else None, "seed": args.seed}
+               "sensor_noise": True if args.noise else None, "seed": args.seed, "setpoint": setpoint,
+               "latency": args.latency}
     log_dir = Path(args.log_dir or f"logs/{mission.name}-{time.strftime('%Y%m%d-%H%M%S')}")
     tty = sys.stdout.isatty()
-    header = f"simulate {mission.name}: {mission.controller} on {mission.vehicle.name}, {args.rate or mission.control_rate_hz:g} Hz"
+    header = (f"simulate {mission.name}: {mission.controller} on {mission.vehicle.name}, "
+              f"{args.rate or mission.control_rate_hz:g} Hz, {setpoint} setpoints")
 
     if tty:
         from rich.console import Console

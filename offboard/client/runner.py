@@ -12,14 +12,13 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from offboard.client.landing import TouchdownDetector
+from offboard.client.flight_step import FlightStep
 from offboard.client.safety import SafetyLimits, SafetyMonitor, position_error
 from offboard.client.scheduling import SampleScheduler
 from offboard.client.status import (
@@ -27,7 +26,6 @@ from offboard.client.status import (
 )
 from offboard.control.base import Command
 from offboard.errors import FlightAborted, InputError
-from offboard.estimate import ConsistentVelocity
 from offboard.link import px4
 from offboard.link.parameters import ParameterCache
 from offboard.link.setpoints import AttitudeLoop, NonFiniteCommand, SetpointEncoder
@@ -94,8 +92,6 @@ class FlightResult:
 
 
 LOG_EXTRA_COLUMNS = ("vehicle_time", "latency_ms")
-# The Command logged in ``position`` mode, where the vehicle's own controller flies the reference.
-PX4_FLIES = Command(thrust=math.nan, torque=(math.nan,) * 3, attitude=(math.nan,) * 3, body_rates=(math.nan,) * 3)
 
 
 class OffboardClient:
@@ -119,11 +115,10 @@ class OffboardClient:
         self.telemetry.on_superseded = self.scheduler.superseded
         self.status = VehicleStatus(self.options.target_system, self.options.target_component)
         self.parameters = ParameterCache()
-        self.touchdown = TouchdownDetector(self.params.hover_thrust)
-        tau = self.options.velocity_time_constant
-        self.velocity_filter = ConsistentVelocity(tau) if tau else None
         self.flies_reference = self.setpoint_mode == "position"  # PX4's position controller flies
-        self._hold_estimates = getattr(controller, "hold_estimates", None)
+        self.flight_step = FlightStep(controller, self.params, self.options.velocity_time_constant,
+                                      self.flies_reference)
+        self.touchdown = self.flight_step.touchdown
         self.on_notice = on_notice
         self.settled = EstimateSettled()
         self.flight_log = flight_log  # offboard.log.FlightLogWriter (record per control step) or None
@@ -137,7 +132,6 @@ class OffboardClient:
         self._timeline = None
         self._t0: float | None = None  # vehicle time at the start of the timeline
         self._start_yaw = 0.0
-        self._crawl_top = math.inf  # height below which the landing's crawl may meet the ground [m]
         self._spool_start: float | None = None
         self._spool_thrust = 0.0
         self._last_command: Command | None = None
@@ -352,12 +346,8 @@ class OffboardClient:
             raise _Abort("vehicle acknowledged arming but does not report armed")
         state = self.telemetry.latest
         self._timeline = self.mission.timeline((state.x, state.y, state.z), state.yaw)
-        self._crawl_top = state.z + self.mission.land.crawl_height
-        self.controller.reset()
+        self.flight_step.start(self._timeline, state.z + self.mission.land.crawl_height)
         self.safety.reset()
-        self.touchdown.reset()
-        if self.velocity_filter is not None:
-            self.velocity_filter.reset()
         self._set_phase(Phase.FLYING)  # the next control step starts the timeline
 
     async def _fly_timeline(self) -> None:
@@ -451,26 +441,19 @@ class OffboardClient:
                 if self._t0 is None:
                     self._t0 = state.t
                 t = state.t - self._t0
-                if self.velocity_filter is not None:
-                    state = self.velocity_filter.update(state)
-                segment, reference = self._timeline.at(t)
-                command = PX4_FLIES if self.flies_reference else self.controller.update(t, state, reference)
+                step = self.flight_step.update(t, state)
+                state, segment, reference, command = step.state, step.segment, step.reference, step.command
                 self.segment = segment
                 self.reference = reference
                 self.error = position_error(state, reference)
                 if self.flies_reference:
                     reason = self.safety.check(t, state, reference, None, tracking=segment != "takeoff")
                 else:
-                    crawling = segment == "land" and reference.position[2] <= self._crawl_top + 1e-6
-                    reason = self.safety.check(t, state, reference, command, contact_expected=crawling)
+                    reason = self.safety.check(t, state, reference, command, contact_expected=step.crawling)
                 if reason:
                     self._trip = reason
                     return
-                if segment == "land":
-                    if self._hold_estimates is not None:
-                        self._hold_estimates(True)
-                    thrust = None if self.flies_reference else command.thrust
-                    self.touchdown.update(state.t, state, reference, thrust, self.status.on_ground)
+                self.flight_step.land(step, self.status.on_ground)
                 if self.flies_reference:
                     message = self.encoder.encode_reference(mav, reference, stamp_ms)
                 else:

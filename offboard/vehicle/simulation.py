@@ -8,6 +8,13 @@ can fly it directly.
 With ``faults`` (``offboard.faults.FaultModel``) the motors give what a sagging battery or a
 weak rotor lets them (``applied_commands``, what the model integrates; the autopilot's
 ``motor_commands`` stay what it asked for), and a position outage fails the GPS.
+
+``wind`` (anything with ``force(t, state, linear_drag)`` -> ENU [N]: ``offboard.sim.Wind``,
+``offboard.model.wind.WindField``) pushes the model, the force held over each control period.
+``estimator`` (``offboard.model.estimator.EstimatorModel``) makes ``estimate``, what the
+vehicle reports in its telemetry, out of the true ``state``; without one they are the same.
+The autopilot's own loops fly the true state (an autopilot's inner loops run on its fast,
+undelayed IMU-rate estimate, whose errors are small beside what the telemetry carries).
 """
 
 from __future__ import annotations
@@ -20,6 +27,9 @@ from offboard.model.state import State
 from offboard.vehicle.autopilot import Autopilot
 from offboard.vehicle.parameters import Parameters
 from offboard.vehicle.setpoints import Setpoint
+
+
+_NO_FORCE = (0.0, 0.0, 0.0)
 
 
 def _finite_state(s: State) -> bool:
@@ -35,6 +45,8 @@ class SimulatedVehicle:
         physics_rate_hz: float = 1000.0,
         parameters: Parameters | None = None,
         faults: FaultModel | None = None,
+        wind=None,
+        estimator=None,
     ) -> None:
         substeps = physics_rate_hz / control_rate_hz
         if control_rate_hz <= 0 or physics_rate_hz <= 0 or abs(substeps - round(substeps)) > 1e-9 or substeps < 1:
@@ -57,6 +69,9 @@ class SimulatedVehicle:
         self.applied_commands: tuple[float, ...] = self.autopilot.motor_commands
         self._armed_at_seen: float | None = None
         self._outage = False
+        self.wind = wind
+        self.estimator = estimator
+        self.estimate: State = self.state if estimator is None else estimator.update(self.state)
 
     @property
     def t(self) -> float:
@@ -71,14 +86,23 @@ class SimulatedVehicle:
         if self.faults is not None:
             commands = self._apply_faults(commands)
         self.applied_commands = commands
-        self.quadrotor.step(commands, self.physics_dt, steps)
+        self.quadrotor.step(commands, self.physics_dt, steps, force=self._wind_force(state))
         self.physics_steps += steps
         state = self.quadrotor.state
         state.t = self.t
         if not _finite_state(state):
             state = self._crash(state)
-        self.state = state
+        self._observe(state)
         return state
+
+    def _wind_force(self, state: State):
+        if self.wind is None:
+            return _NO_FORCE
+        return self.wind.force(self.t, state, self.params.linear_drag)
+
+    def _observe(self, state: State) -> None:
+        self.state = state
+        self.estimate = state if self.estimator is None else self.estimator.update(state)
 
     def _apply_faults(self, commands: tuple[float, ...]) -> tuple[float, ...]:
         faults, ap, t = self.faults, self.autopilot, self.t
@@ -106,11 +130,11 @@ class SimulatedVehicle:
     def hold(self, physics_steps: int = 1) -> State:
         """Integrate ``physics_steps`` more with the motor commands of the last ``tick`` (the
         rest of a control period split up for telemetry faster than the control rate)."""
-        self.quadrotor.step(self.applied_commands, self.physics_dt, physics_steps)
+        self.quadrotor.step(self.applied_commands, self.physics_dt, physics_steps, force=self._wind_force(self.state))
         self.physics_steps += physics_steps
         state = self.quadrotor.state
         state.t = self.t
-        self.state = state
+        self._observe(state)
         return state
 
     def run(self, seconds: float) -> State:

@@ -1,0 +1,76 @@
+"""One control step of a mission flight, pure: the part the offboard client and ``simulate``
+share, so both feed their law the same way.
+
+    step = FlightStep(controller, params)                 # once per flight
+    step.start(timeline, crawl_top)                       # at arming (the timeline starts)
+    out = step.update(t, estimate)                        # on each estimator sample answered
+    touched = step.land(out, on_ground)                   # after the caller's safety checks
+
+``update`` makes the estimate's velocity consistent with its position
+(``offboard.estimate.ConsistentVelocity``), takes the reference ``timeline.at(t)``, runs the
+law (``position`` mode: none, PX4's controller flies the reference); ``land``, in the land
+segment, holds the law's online estimator (ground contact is a force its model does not have)
+and feeds the touchdown detector (``offboard.client.landing``). Safety checks, the setpoint encoding and
+I/O stay with the caller.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from offboard.client.landing import TouchdownDetector
+from offboard.control.base import Command
+from offboard.estimate import ConsistentVelocity
+
+# The Command logged in ``position`` mode, where the vehicle's own controller flies the reference.
+PX4_FLIES = Command(thrust=math.nan, torque=(math.nan,) * 3, attitude=(math.nan,) * 3, body_rates=(math.nan,) * 3)
+
+
+@dataclass(slots=True)
+class StepOutput:
+    state: object  # the estimate the law saw (velocity made consistent)
+    segment: str
+    reference: object  # ReferencePoint
+    command: Command
+    crawling: bool  # in the landing's crawl, where the ground may meet the vehicle
+
+
+class FlightStep:
+    def __init__(self, controller, params, velocity_time_constant: float | None = 0.5,
+                 flies_reference: bool = False) -> None:
+        self.controller = controller
+        self.flies_reference = flies_reference
+        self.touchdown = TouchdownDetector(params.hover_thrust)
+        self.velocity_filter = ConsistentVelocity(velocity_time_constant) if velocity_time_constant else None
+        self._hold_estimates = getattr(controller, "hold_estimates", None)
+        self.timeline = None
+        self.crawl_top = math.inf
+
+    def start(self, timeline, crawl_top: float = math.inf) -> None:
+        """A new flight: ``timeline`` from t = 0; the crawl starts below height ``crawl_top`` [m]."""
+        self.timeline = timeline
+        self.crawl_top = crawl_top
+        self.controller.reset()
+        self.touchdown.reset()
+        if self.velocity_filter is not None:
+            self.velocity_filter.reset()
+
+    def update(self, t: float, state) -> StepOutput:
+        """The law's step on the estimate ``state`` at mission time ``t``."""
+        if self.velocity_filter is not None:
+            state = self.velocity_filter.update(state)
+        segment, reference = self.timeline.at(t)
+        command = PX4_FLIES if self.flies_reference else self.controller.update(t, state, reference)
+        crawling = segment == "land" and reference.position[2] <= self.crawl_top + 1e-6
+        return StepOutput(state, segment, reference, command, crawling)
+
+    def land(self, out: StepOutput, on_ground: bool | None = None) -> bool:
+        """The landing's part of the step ``out`` (nothing outside the land segment); True from
+        touchdown on. ``on_ground``: the vehicle's land detector (None: unknown)."""
+        if out.segment != "land":
+            return False
+        if self._hold_estimates is not None:
+            self._hold_estimates(True)
+        thrust = None if self.flies_reference else out.command.thrust
+        return self.touchdown.update(out.state.t, out.state, out.reference, thrust, on_ground)

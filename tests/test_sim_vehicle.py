@@ -1,0 +1,92 @@
+"""``simulate`` through the mock vehicle's autopilot (offboard.sim_vehicle): every setpoint mode
+flies in process, the link latency costs tracking, and the result agrees with ``fly`` against
+the embedded mock over UDP for the same mission, law and setpoint mode."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from missions import load_mission
+from offboard.cli import main
+from offboard.errors import InputError
+from offboard.sim import simulate
+
+CLI = [sys.executable, "-m", "offboard.cli"]
+SHORT_FIGURE8 = """
+vehicle: x500
+takeoff_altitude: 1.5
+segments:
+  - {type: hover, duration: 0.5}
+  - {type: figure8, center: [0.0, 0.0, 1.5], amplitude_x: 1.5, amplitude_y: 0.75, period: 6.0, cycles: 1}
+  - {type: hover, name: settle, position: [0.0, 0.0, 1.5], duration: 0.5}
+land: {speed: 1.0}
+"""
+
+
+def _short_hover():
+    mission = load_mission("hover")
+    return mission.replace(segments=mission.segments[:1], takeoff_altitude=1.0)
+
+
+@pytest.mark.parametrize("mode", ["attitude", "rates", "actuators", "position"])
+def test_every_setpoint_mode_flies_through_the_vehicle_and_lands(mode):
+    log = simulate(_short_hover(), setpoint=mode)
+    meta = log.meta
+    assert meta["setpoint"] == mode and meta["diverged"] is None
+    assert meta["touchdown"], "the flight ends at touchdown, as fly ends it"
+    summary = log.summary()["segments"]
+    bound = 0.05 if mode != "position" else 0.15  # PX4's own position loop flies position setpoints
+    hover = next(name for name in summary if name not in ("takeoff", "land"))
+    assert summary[hover]["position_rmse"] < bound
+    assert max(log.column("z")) > 0.8  # it did take off
+
+
+def test_latency_costs_tracking_and_is_bounded():
+    mission = load_mission("figure8")
+    mission = mission.replace(segments=mission.segments[:2])
+    quick = simulate(mission, controller="backstepping", setpoint="rates").summary()["segments"]["figure8"]
+    late = simulate(mission, controller="backstepping", setpoint="rates", latency=0.03).summary()["segments"]["figure8"]
+    assert late["position_rmse"] > 2.0 * quick["position_rmse"]
+    with pytest.raises(InputError, match="latency"):
+        simulate(mission, setpoint="rates", latency=-0.1)
+    with pytest.raises(InputError, match="setpoint 'velocity'"):
+        simulate(mission, setpoint="velocity")
+
+
+def test_the_telemetry_rate_is_the_law_rate():
+    log = simulate(_short_hover(), setpoint="rates", telemetry_rate_hz=125.0)
+    t = log.column("t")
+    assert log.meta["telemetry_rate_hz"] == pytest.approx(125.0)
+    assert (t[2] - t[1]) == pytest.approx(0.008)
+
+
+@pytest.mark.timeout(200)
+def test_simulate_predicts_fly_through_the_mock(tmp_path):
+    # one pair here (a flight over UDP costs ~15 s); tools/bench_fidelity.py flies every law x mode
+    law, mode = "sliding_mode", "attitude"
+    path = tmp_path / "short_figure8.yaml"
+    path.write_text(SHORT_FIGURE8)
+    run = subprocess.run(CLI + ["fly", str(path), "--controller", law, "--setpoint", mode, "--speed", "4",
+                                "--log-dir", str(tmp_path / "fly")], capture_output=True, text=True, timeout=180)
+    assert run.returncode == 0, run.stderr[-2000:]
+    flown = json.loads((tmp_path / "fly" / "summary.json").read_text())["segments"]["figure8"]["position_rmse"]
+    predicted = simulate(load_mission(str(path)), controller=law, setpoint=mode).meta["seen"]["figure8"]["position_rmse"]
+    assert predicted == pytest.approx(flown, rel=0.10), (predicted, flown)
+
+
+def test_cli_simulate_flies_the_missions_setpoint_by_default(tmp_path, capsys):
+    path = tmp_path / "hover.yaml"
+    path.write_text("takeoff_altitude: 1.0\nsetpoint: rates\nsegments:\n  - {type: hover, duration: 1.0}\n"
+                    "land: {speed: 1.0}\n")
+    assert main(["simulate", str(path), "--log-dir", str(tmp_path / "a")]) == 0
+    assert "rates setpoints" in capsys.readouterr().out
+    meta = json.loads((tmp_path / "a" / "summary.json").read_text())["meta"]
+    assert meta["setpoint"] == "rates"
+    assert main(["simulate", str(path), "--setpoint", "torques", "--log-dir", str(tmp_path / "b")]) == 0
+    assert json.loads((tmp_path / "b" / "summary.json").read_text())["meta"]["setpoint"] == "torques"
+    assert main(["simulate", str(path), "--latency", "5", "--log-dir", str(tmp_path / "c")]) == 2
+    assert "latency 5.0: expected 0..1 s" in capsys.readouterr().err
