@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from copy import copy
 from dataclasses import asdict
 
 import numpy as np
@@ -125,7 +126,7 @@ def fly_vehicle(mission, mode: str, controller=None, plant_params=None, physics_
     warm = started
     while True:
         if ticks % sample_every == 0:
-            seen = vehicle.estimate
+            seen = copy(vehicle.estimate)  # the vehicle reuses its State objects; a sample is kept
             if noise is not None:
                 n = (noise[0].standard_normal(12) * noise[1]).tolist()
                 seen = State(seen.t, seen.x + n[0], seen.y + n[1], seen.z + n[2], seen.vx + n[3], seen.vy + n[4],

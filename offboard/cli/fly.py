@@ -44,6 +44,8 @@ def register(subparsers) -> None:
     parser.add_argument("--speed", type=float, default=1.0,
                         help="mock vehicle speed factor (vehicle time runs N times faster); default 1")
     parser.add_argument("--log-dir", metavar="DIR", help="where the logs go (default: logs/<mission>-<timestamp>)")
+    parser.add_argument("--estimator", metavar="ideal|px4_sih|FILE",
+                        help="the embedded mock's estimator model (default ideal: it reports its exact state)")
     parser.add_argument("--plot", action="store_true", help="also write PNG plots into the log directory")
     parser.add_argument("--mqtt", metavar="URL",
                         help="mqtt://HOST[:PORT][/PREFIX]: telemetry and events out, hold/land/abort commands in")
@@ -84,6 +86,12 @@ def prepare(args):
     address = parse_url(args.connect) if args.connect else None
     if address is not None and args.speed != 1.0:
         raise InputError("--speed applies to the embedded mock vehicle only; not with --connect")
+    if address is not None and args.estimator is not None:
+        raise InputError("--estimator applies to the embedded mock vehicle only; not with --connect")
+    if args.estimator is not None:
+        from offboard.model.estimator import load_estimator
+
+        load_estimator(args.estimator)  # refused here, before the mock starts
     if address is not None and mission.faults is not None and mission.faults.any:
         raise InputError(f"{mission.source}: faults: are injected by the embedded mock vehicle only; with --connect "
                          "start the vehicle with `quad-offboard vehicle --faults ...` instead")
@@ -107,7 +115,7 @@ class EmbeddedVehicle:
     """
 
     def __init__(self, params_file: Path, api_port: int, speed: float, log_path: Path,
-                 signing_key_file: Path | None = None, faults=None):
+                 signing_key_file: Path | None = None, faults=None, estimator: str | None = None):
         self.command = [
             sys.executable, "-m", "offboard.cli", "vehicle", "--vehicle", str(params_file),
             "--speed", f"{speed:g}", "--api-port", str(api_port), "--api-bind-port", "0", "--gcs-port", "0",
@@ -116,6 +124,8 @@ class EmbeddedVehicle:
             self.command += ["--signing-key", str(signing_key_file), "--require-signing"]
         if faults is not None and faults.any:
             self.command += ["--faults", faults.model_dump_json()]
+        if estimator is not None:
+            self.command += ["--estimator", estimator]
         self.log_path = log_path
         self._log = open(log_path, "wb")
         self.process = subprocess.Popen(
@@ -208,7 +218,8 @@ def _print_notice(line: str) -> None:
 
 
 async def _fly(mission, controller, address, mqtt, log_dir: Path, speed: float, flight_log, tlog, state: dict,
-               sysid: int | None = None, connect_timeout: float | None = None, signing_key_file: Path | None = None):
+               sysid: int | None = None, connect_timeout: float | None = None, signing_key_file: Path | None = None,
+               estimator: str | None = None):
     from offboard.client import ClientOptions, OffboardClient
     from offboard.link.transport import MavlinkLink
     from offboard.link.url import LinkAddress
@@ -226,7 +237,7 @@ async def _fly(mission, controller, address, mqtt, log_dir: Path, speed: float, 
         if embedded:
             params_file = log_dir / "vehicle.yaml"
             vehicle = EmbeddedVehicle(params_file, link.local_port, speed, log_dir / "vehicle.log", signing_key_file,
-                                      mission.faults)
+                                      mission.faults, estimator)
             options.connect_timeout = 60.0  # the mock's first heartbeat waits for its imports and JIT
         if connect_timeout is not None:
             options.connect_timeout = connect_timeout
@@ -331,7 +342,7 @@ def handler(args) -> int:
     outcome, reason = "aborted", ""
     try:
         asyncio.run(_fly(mission, controller, address, mqtt, log_dir, args.speed, flight_log, tlog, state,
-                         args.sysid, args.connect_timeout, signing_key_file))
+                         args.sysid, args.connect_timeout, signing_key_file, args.estimator))
         outcome = "done"
         return 0
     except FlightAborted as error:

@@ -42,6 +42,9 @@ def register(subparsers) -> None:
     parser.add_argument("--setpoint", choices=SIMULATED_SETPOINTS,
                         help="setpoint mode flown through the mock vehicle's autopilot (default: the mission's); "
                              "torques: the law's thrust and torques through the mixer, no vehicle loops")
+    parser.add_argument("--estimator", metavar="ideal|px4_sih|FILE", default="ideal",
+                        help="what the law sees through the vehicle: ideal (default, the exact state), px4_sih "
+                             "(PX4 EKF2 on SIH) or an estimator YAML file")
     parser.add_argument("--latency", type=float, default=0.0, metavar="S",
                         help="link latency from an estimate to its setpoint reaching the vehicle (default 0)")
     parser.set_defaults(func=run)
@@ -60,6 +63,7 @@ def _format_rows(summary: dict) -> list[tuple[str, str, str, str]]:
 def run(args) -> int:
     from missions import load_mission
     from offboard.model.params import load_params
+    from offboard.model.estimator import load_estimator
     from offboard.sim import simulate
 
     mission = load_mission(args.mission)
@@ -79,7 +83,9 @@ def run(args) -> int:
     setpoint = args.setpoint or mission.setpoint
     options = {"physics_dt": args.physics_dt, "control_rate_hz": args.rate, "wind": wind,
                "sensor_noise": True if args.noise else None, "seed": args.seed, "setpoint": setpoint,
-               "latency": args.latency}
+               "latency": args.latency, "estimator": load_estimator(args.estimator)}
+    if options["estimator"] is not None and setpoint == "torques":
+        raise InputError("--estimator flies through the vehicle: not with --setpoint torques")
     log_dir = Path(args.log_dir or f"logs/{mission.name}-{time.strftime('%Y%m%d-%H%M%S')}")
     tty = sys.stdout.isatty()
     header = (f"simulate {mission.name}: {mission.controller} on {mission.vehicle.name}, "

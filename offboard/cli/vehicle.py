@@ -75,6 +75,11 @@ def register(subparsers) -> None:
                         help="delay every datagram by S vehicle seconds each way (faults.latency)")
     parser.add_argument("--jitter", type=float, metavar="S",
                         help="spread the delay uniformly by +-S (faults.jitter)")
+    parser.add_argument("--estimator", metavar="ideal|px4_sih|FILE", default=None,
+                        help="what the telemetry reports: ideal (default, the exact state), px4_sih (PX4 EKF2 "
+                             "on SIH: 125 Hz, noise, wandering biases; the px4_sih preset's estimator section) "
+                             "or an estimator YAML file")
+    parser.add_argument("--seed", type=int, default=0, help="random seed of the estimator model")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
     parser.set_defaults(func=run)
 
@@ -150,6 +155,8 @@ def run(args: argparse.Namespace) -> int:
         signing_key=load_signing_key(args.signing_key) if args.signing_key else None,
         require_signing=args.require_signing,
         faults=fault_spec(args),
+        estimator=args.estimator,
+        seed=args.seed,
     )
     if not config.api_port and not config.gcs_port:
         raise InputError("--api-port 0 and --gcs-port 0: the vehicle needs at least one link")

@@ -20,6 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from offboard.errors import InputError
 from offboard.input_file import is_file, join_key_path, load_yaml, quote, shorten
+from offboard.model.estimator import EstimatorParams
 
 PRESET_DIR = Path(__file__).with_name("presets")
 STANDARD_GRAVITY = 9.80665  # m/s^2, the value PX4 uses (CONSTANTS_ONE_G)
@@ -119,6 +120,9 @@ class VehicleParams(_Strict):
     rate_loop_time_constant: RateLoopTimeConstant | None = Field(
         None, description="first-order time constant of the autopilot's own body-rate loop, as a rates or "
         "attitude setpoint meets it [s]; the laws slow their defaults for it (None: no slower than the motors)")
+    estimator: EstimatorParams | None = Field(
+        None, description="the errors of the vehicle's reported state (offboard.model.estimator): "
+        "what `--estimator PRESET` flies")
 
     @model_validator(mode="after")
     def _can_hover(self) -> "VehicleParams":

@@ -33,6 +33,8 @@ class VehicleConfig:
     signing_key: bytes | None = None  # MAVLink 2 signing: sign everything, check what is signed
     require_signing: bool = False  # refuse unsigned packets too (needs signing_key)
     faults: FaultSpec | None = None  # injected faults (offboard.faults)
+    estimator: str | None = None  # what the telemetry reports: None/"ideal" the truth, "px4_sih" or a file
+    seed: int = 0  # of the estimator model's noise
 
     def validated(self) -> "VehicleConfig":
         if not (self.speed >= 0 and math.isfinite(self.speed)):

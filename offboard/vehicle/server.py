@@ -61,6 +61,9 @@ from offboard.vehicle.simulation import SimulatedVehicle
 from offboard.vehicle.telemetry import DEFAULT_RATES_HZ, TelemetryBuilder
 from offboard.vehicle.telemetry_schedule import TelemetrySchedule
 
+# the messages that carry the estimate (limited to an estimator model's output rate)
+ESTIMATE_MESSAGES = frozenset({mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                               mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, mavlink.MAVLINK_MSG_ID_ATTITUDE})
 _REFUSAL_COUNTERS = frozenset({
     "bad_data", "truncated", "unknown_message", "wrong_target", "invalid_setpoint",
     "invalid_manual_control", "signing_refused", "unsupported_commands", "unknown_parameter",
@@ -79,7 +82,13 @@ class VehicleServer:
         self.home = tuple(float(v) for v in config.home)
         spec = config.faults
         self.faults = FaultModel(spec, len(params.rotors)) if spec is not None and spec.any else None
-        self.vehicle = SimulatedVehicle(params, config.control_rate_hz, config.physics_rate_hz, faults=self.faults)
+        from offboard.model.estimator import load_estimator
+
+        estimator = load_estimator(config.estimator)
+        if estimator is not None:
+            estimator.reset(config.seed)
+        self.vehicle = SimulatedVehicle(params, config.control_rate_hz, config.physics_rate_hz, faults=self.faults,
+                                        estimator=estimator)
         self.autopilot = self.vehicle.autopilot
         for name, value in config.parameters.items():
             problem = self.autopilot.parameters.set(name, value)
@@ -306,7 +315,11 @@ class VehicleServer:
                 self.broadcast(message)
 
     def set_message_interval(self, message_id: int, interval: float | None) -> None:
-        """Stream ``message_id`` every ``interval`` vehicle seconds (None: stop)."""
+        """Stream ``message_id`` every ``interval`` vehicle seconds (None: stop); the estimate's
+        messages no faster than an estimator model outputs it (PX4: 125 Hz whatever is asked)."""
+        estimator = self.vehicle.estimator
+        if interval is not None and estimator is not None and message_id in ESTIMATE_MESSAGES:
+            interval = max(interval, 1.0 / estimator.output_rate_hz)
         with self._lock:
             self.schedule.set_interval(message_id, interval, self.vehicle.t)
 

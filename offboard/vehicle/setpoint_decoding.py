@@ -237,7 +237,7 @@ class SetpointHandlers:
         self.server.stats["setpoints"] += 1
 
     def on_set_position_target_local_ned(self, link, peer, message) -> None:
-        self._accept(message, position_setpoint, message, self.server.vehicle.state)
+        self._accept(message, position_setpoint, message, self.server.vehicle.estimate)
 
     def on_set_attitude_target(self, link, peer, message) -> None:
         self._accept(message, attitude_or_rates_setpoint, message, self.server.params)

@@ -5,7 +5,8 @@ Rates are PX4's onboard (API) link rates, measured on PX4 SITL, in **vehicle** t
 Every MAVLink field leaves in NED/FRD through ``offboard.model.frames``; timestamps are
 vehicle time (``time_boot_ms``, ``time_usec``).
 
-The position and velocity sent are the estimator's: the true state, except in a position
+The position and velocity sent are the estimator's (``SimulatedVehicle.estimate``: the true
+state, or an estimator model's output with ``--estimator``), except in a position
 outage (``offboard.faults``) where they dead-reckon away from it, GLOBAL_POSITION_INT is not
 sent and ODOMETRY's reset_counter grows when GPS returns. A sagging battery shows in
 BATTERY_STATUS and SYS_STATUS.
@@ -144,8 +145,11 @@ class TelemetryBuilder:
         tick = self.vehicle.physics_steps
         if tick == self._cache_tick:
             return self._cache
-        s = self.vehicle.state
-        q_enu_flu = self.vehicle.quadrotor.quaternion
+        s = self.vehicle.estimate
+        if self.vehicle.estimator is None:
+            q_enu_flu = self.vehicle.quadrotor.quaternion
+        else:
+            q_enu_flu = frames.euler_to_quaternion(s.roll, s.pitch, s.yaw)
         q_ned = frames.enu_flu_to_ned_frd_quaternion(q_enu_flu)
         roll, pitch, yaw = frames.euler_enu_flu_to_ned_frd(s.roll, s.pitch, s.yaw)
         x, y, vx, vy = s.x, s.y, s.vx, s.vy

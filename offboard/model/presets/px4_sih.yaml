@@ -29,3 +29,24 @@ angular_damping: 0.025
 # vehicle_rates_setpoint -> vehicle_angular_velocity in two SITL ULogs): first-order time
 # constant 2 * damping / frequency = 0.075 s.
 rate_loop_time_constant: 0.075
+# PX4 EKF2's output on SIH (what ODOMETRY reports) against SIH's ground truth: the median over
+# four SITL ULogs (figure8 and circle, rates and attitude setpoints, backstepping, PX4 v1.14 SIH
+# at 2x), measured by tools/measure_px4_estimator.py. The position and heading biases are the
+# slow part (below 2 rad/s) of the error less its flight mean (the frame's origin).
+estimator:
+  source: "tools/measure_px4_estimator.py on 4 PX4 SITL SIH ULogs (vehicle_local_position vs vehicle_local_position_groundtruth, vehicle_attitude vs vehicle_attitude_groundtruth), median"
+  output_rate_hz: 125
+  delay: 0.0
+  position_noise_xy: 0.0158
+  position_noise_z: 0.0202
+  position_bias_xy: 0.111
+  position_bias_z: 0.26
+  bias_time_constant: 3.08
+  velocity_noise: 0.0373
+  velocity_bias: 0.171
+  velocity_bias_time_constant: 2.93
+  attitude_noise: 0.00345
+  attitude_bias: 0.0204
+  heading_noise: 0.00771
+  heading_bias: 0.0321
+  rate_noise: 0.0547

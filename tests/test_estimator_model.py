@@ -1,0 +1,108 @@
+"""The estimator model (offboard.model.estimator): rate, delay, noise and bias statistics, seeds,
+rest on the ground, the px4_sih preset's section, refused files, and its use by simulate and the
+mock vehicle's telemetry."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from missions import load_mission
+from offboard.errors import InputError
+from offboard.model.estimator import EstimatorModel, EstimatorParams, load_estimator
+from offboard.model.params import load_params
+from offboard.model.state import State
+from offboard.sim import simulate
+
+
+def _fly_straight(model: EstimatorModel, seconds: float, dt: float = 0.004, speed: float = 1.0):
+    """Truth: 2 m up, moving along x at ``speed``; the estimates at each step."""
+    out = []
+    for k in range(int(seconds / dt)):
+        t = k * dt
+        out.append((State(t, x=speed * t, z=2.0, vx=speed), model.update(State(t, x=speed * t, z=2.0, vx=speed))))
+    return out
+
+
+def test_output_rate_holds_between_samples_and_delay_is_the_truth_of_then():
+    model = EstimatorModel(EstimatorParams(source="test", output_rate_hz=125.0, delay=0.02))
+    samples = _fly_straight(model, 1.0)
+    times = sorted({est.t for _, est in samples})
+    assert np.allclose(np.diff(times), 0.008)
+    truth, est = samples[-1]
+    held = [e for _, e in samples if e.t == est.t]
+    assert len(held) == 2  # 250 Hz calls, 125 Hz output
+    assert est.x == pytest.approx(est.t - 0.02, abs=1e-9)  # 1 m/s: x lags the truth by the delay
+
+
+def test_noise_and_bias_have_their_standard_deviations_and_a_seed_repeats_them():
+    params = EstimatorParams(source="test", position_noise_xy=0.02, position_bias_xy=0.1, bias_time_constant=2.0,
+                             velocity_noise=0.05)
+    errors = []
+    for seed in range(8):
+        model = EstimatorModel(params, seed)
+        errors += [(est.x - truth.x, est.vx - truth.vx) for truth, est in _fly_straight(model, 20.0)[::2]]
+    ex, ev = np.array(errors).T
+    assert np.std(ex) == pytest.approx(math.hypot(0.02, 0.1), rel=0.25)
+    assert np.std(ev) == pytest.approx(0.05, rel=0.1)
+    a = [e.x for _, e in _fly_straight(EstimatorModel(params, 3), 1.0)]
+    b = [e.x for _, e in _fly_straight(EstimatorModel(params, 3), 1.0)]
+    c = [e.x for _, e in _fly_straight(EstimatorModel(params, 4), 1.0)]
+    assert a == b and a != c
+
+
+def test_biases_hold_on_the_ground_at_rest():
+    model = EstimatorModel(EstimatorParams(source="test", position_bias_z=0.3, velocity_bias=0.2,
+                                           bias_time_constant=1.0))
+    estimates = [model.update(State(k * 0.004)) for k in range(1000)]
+    z = {round(e.z, 12) for e in estimates}
+    assert len(z) == 1 and all(e.vz == 0.0 for e in estimates)
+
+
+def test_the_px4_sih_preset_carries_its_measured_section_and_bad_files_are_refused(tmp_path):
+    section = load_params("px4_sih").estimator
+    assert section is not None and section.output_rate_hz == 125.0 and "measure_px4_estimator" in section.source
+    assert load_estimator("ideal") is None and load_estimator(None) is None
+    assert load_estimator("px4_sih").params == section
+    bad = tmp_path / "est.yaml"
+    bad.write_text("estimator: {source: x, position_noise_xy: .nan}\n")
+    with pytest.raises(InputError, match="position_noise_xy"):
+        load_estimator(str(bad))
+    bad.write_text("estimator: {source: x, output_rate_hz: 0}\n")
+    with pytest.raises(InputError, match="output_rate_hz"):
+        load_estimator(str(bad))
+    with pytest.raises(InputError, match="expected ideal, px4_sih or a YAML file"):
+        load_estimator("kalman")
+
+
+def test_simulate_through_the_vehicle_with_px4_sih_sees_an_estimate_at_125_hz():
+    mission = load_mission("hover")
+    mission = mission.replace(segments=mission.segments[:1])
+    log = simulate(mission, setpoint="rates", estimator=load_estimator("px4_sih"), seed=1)
+    assert log.meta["telemetry_rate_hz"] == pytest.approx(125.0) and log.meta["diverged"] is None
+    assert log.meta["touchdown"]
+    seen = log.column("seen_error")
+    true_error = log.column("error")
+    assert np.max(np.abs(seen - true_error)) > 0.01  # the law tracks the estimate, not the truth
+    again = simulate(mission, setpoint="rates", estimator=load_estimator("px4_sih"), seed=1)
+    assert np.array_equal(again.column("seen_error"), seen)
+
+
+def test_the_mock_reports_its_estimate_no_faster_than_the_estimator_outputs():
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from offboard.vehicle.config import VehicleConfig
+    from offboard.vehicle.server import VehicleServer
+
+    server = VehicleServer(VehicleConfig(vehicle="px4_sih", lockstep=True, api_port=0, gcs_port=14550,
+                                         estimator="px4_sih", seed=2))
+    try:
+        server.set_message_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, 1 / 250)
+        assert server.schedule.intervals[mavlink.MAVLINK_MSG_ID_ODOMETRY] == pytest.approx(0.008)
+        server.advance(0.5)
+        vehicle = server.vehicle
+        assert vehicle.estimate is not vehicle.state and vehicle.estimate.z != vehicle.state.z
+    finally:
+        server.close()

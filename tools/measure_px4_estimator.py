@@ -1,0 +1,198 @@
+"""Measure PX4 EKF2's output errors on SIH from ULogs: the numbers of a vehicle preset's
+``estimator`` section (offboard/model/estimator.py).
+
+    .venv/bin/python tools/measure_px4_estimator.py LOG.ulg [LOG.ulg ...]
+    PX4_SITL_DIR=... .venv/bin/python tools/measure_px4_estimator.py --fly figure8:rates circle:attitude
+
+With ``--fly`` it first flies each MISSION:MODE once on PX4 SITL (instance 20, niced, ULog on,
+``quad-offboard fly --connect ... --vehicle px4_sih``), keeps the ULog and stops PX4.
+
+From each ULog, in flight (more than 0.5 m above the ground): ``vehicle_local_position``
+against ``vehicle_local_position_groundtruth`` (SIH's truth) interpolated to the estimate's
+timestamps, ``vehicle_attitude`` against ``vehicle_attitude_groundtruth`` and
+``vehicle_angular_velocity`` against its ground truth:
+
+* output rate: estimate samples per second;
+* delay: the lag of the truth that best explains the velocity estimate (least squares over
+  0-150 ms in 2 ms steps);
+* each error (estimate minus the lagged truth) less its mean over the flight (a constant offset
+  is the estimator's frame origin, e.g. its reference altitude, which shifts the whole flight
+  and not the tracking) split at 0.5 s into a slow part (its std is the bias std; its
+  autocorrelation's 1/e time the bias time constant) and the fast rest (its std is the white
+  noise).
+
+Prints per log and the median over the logs, as YAML to paste into a preset.
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import math
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+TOPICS = ["vehicle_local_position", "vehicle_local_position_groundtruth", "vehicle_attitude",
+          "vehicle_attitude_groundtruth", "vehicle_angular_velocity", "vehicle_angular_velocity_groundtruth"]
+SPLIT = 0.5  # s: slower error is bias, faster is noise
+
+
+def _topic(ulog, name):
+    for d in ulog.data_list:
+        if d.name == name and d.multi_id == 0:
+            return d.data
+    raise SystemExit(f"{name} not in the ULog (needs SIH's ground truth topics)")
+
+
+def _lowpass(values: np.ndarray, dt: float, tau: float) -> np.ndarray:
+    """Zero-phase first-order low-pass (forward and back)."""
+    alpha = dt / (tau + dt)
+    out = values.astype(float).copy()
+    for direction in (1, -1):
+        series = out[::direction].copy()
+        for k in range(1, len(series)):
+            series[k] = series[k - 1] + alpha * (series[k] - series[k - 1])
+        out = series[::direction]
+    return out
+
+
+def _correlation_time(slow: np.ndarray, dt: float) -> float:
+    x = slow - slow.mean()
+    if not np.any(x):
+        return math.nan
+    n = len(x)
+    spectrum = np.fft.rfft(x, 2 * n)
+    acf = np.fft.irfft(spectrum * np.conj(spectrum))[:n]
+    acf /= acf[0]
+    below = np.nonzero(acf < math.exp(-1.0))[0]
+    return float(below[0] * dt) if len(below) else float(n * dt)
+
+
+def _split(error: np.ndarray, dt: float) -> tuple[float, float, float]:
+    """(white noise std, bias std, bias correlation time [s]) of one error series."""
+    error = error - np.mean(error)
+    slow = _lowpass(error, dt, SPLIT)
+    fast = error - slow
+    return float(np.std(fast)), float(np.std(slow)), _correlation_time(slow, dt)
+
+
+def _wrap(angle):
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def _euler(q0, q1, q2, q3):
+    roll = np.arctan2(2 * (q0 * q1 + q2 * q3), 1 - 2 * (q1 * q1 + q2 * q2))
+    pitch = np.arcsin(np.clip(2 * (q0 * q2 - q3 * q1), -1, 1))
+    yaw = np.arctan2(2 * (q0 * q3 + q1 * q2), 1 - 2 * (q2 * q2 + q3 * q3))
+    return roll, pitch, yaw
+
+
+def measure(path: str) -> dict:
+    from pyulog import ULog
+
+    ulog = ULog(path, TOPICS)
+    est, truth = _topic(ulog, "vehicle_local_position"), _topic(ulog, "vehicle_local_position_groundtruth")
+    t = est["timestamp_sample"] * 1e-6
+    tg = truth["timestamp_sample"] * 1e-6
+    airborne = np.interp(t, tg, truth["z"]) < -0.5
+    if airborne.sum() < 200:
+        raise SystemExit(f"{path}: less than 200 estimate samples in flight")
+    first, last = np.nonzero(airborne)[0][[0, -1]]
+    t = t[first:last + 1]
+    dt = float(np.median(np.diff(t)))
+    rate = (len(t) - 1) / (t[-1] - t[0])
+
+    def lagged(field, lag):
+        return np.interp(t - lag, tg, truth[field])
+
+    lags = np.arange(-0.05, 0.1501, 0.002)
+    costs = [sum(np.mean((est[f][first:last + 1] - lagged(f, lag)) ** 2) for f in ("vx", "vy", "vz")) for lag in lags]
+    delay = float(lags[int(np.argmin(costs))])  # EKF2's output predictor: about 0 (a model delay is >= 0)
+
+    out = {"log": os.path.basename(path), "samples": int(len(t)), "output_rate_hz": round(float(rate), 1),
+           "delay": delay}
+    pos = [_split(est[f][first:last + 1] - lagged(f, delay), dt) for f in ("x", "y", "z")]
+    vel = [_split(est[f][first:last + 1] - lagged(f, delay), dt) for f in ("vx", "vy", "vz")]
+    out["position_noise_xy"] = float(np.hypot(pos[0][0], pos[1][0]) / math.sqrt(2))
+    out["position_noise_z"] = pos[2][0]
+    out["position_bias_xy"] = float(np.hypot(pos[0][1], pos[1][1]) / math.sqrt(2))
+    out["position_bias_z"] = pos[2][1]
+    out["bias_time_constant"] = float(np.nanmedian([p[2] for p in pos]))
+    out["velocity_noise"] = float(np.sqrt(np.mean([v[0] ** 2 for v in vel])))
+    out["velocity_bias"] = float(np.sqrt(np.mean([v[1] ** 2 for v in vel])))
+    out["velocity_bias_time_constant"] = float(np.nanmedian([v[2] for v in vel]))
+
+    att, att_truth = _topic(ulog, "vehicle_attitude"), _topic(ulog, "vehicle_attitude_groundtruth")
+    ta, tga = att["timestamp_sample"] * 1e-6, att_truth["timestamp_sample"] * 1e-6
+    keep = (ta >= t[0]) & (ta <= t[-1])
+    e = _euler(*(att[f"q[{i}]"][keep] for i in range(4)))
+    g = _euler(*(att_truth[f"q[{i}]"] for i in range(4)))
+    dta = float(np.median(np.diff(ta[keep])))
+    angle_errors = [_wrap(e[i] - np.interp(ta[keep] - delay, tga, np.unwrap(g[i]))) for i in range(3)]
+    tilt = [_split(angle_errors[i], dta) for i in (0, 1)]
+    out["attitude_noise"] = float(np.sqrt(np.mean([a[0] ** 2 for a in tilt])))
+    out["attitude_bias"] = float(np.sqrt(np.mean([a[1] ** 2 for a in tilt])))
+    heading = _split(angle_errors[2], dta)
+    out["heading_noise"], out["heading_bias"], out["heading_bias_time"] = heading
+
+    rates, rates_truth = _topic(ulog, "vehicle_angular_velocity"), _topic(ulog, "vehicle_angular_velocity_groundtruth")
+    tr, tgr = rates["timestamp_sample"] * 1e-6, rates_truth["timestamp_sample"] * 1e-6
+    keep = (tr >= t[0]) & (tr <= t[-1])
+    rate_errors = [rates[f"xyz[{i}]"][keep] - np.interp(tr[keep], tgr, rates_truth[f"xyz[{i}]"]) for i in range(3)]
+    out["rate_noise"] = float(np.sqrt(np.mean([np.var(r) for r in rate_errors])))
+    return out
+
+
+def fly(jobs: list[str], workdir: Path) -> list[str]:
+    from offboard import sitl
+
+    logs = []
+    for job in jobs:
+        mission, _, mode = job.partition(":")
+        px4 = sitl.start(instance=20, speed=2.0, logging=True, niceness=19)
+        try:
+            run = subprocess.run(["nice", "-n", "19", sys.executable, "-m", "offboard.cli", "fly", mission,
+                                  "--connect", px4.url, "--vehicle", "px4_sih", "--setpoint", mode or "rates",
+                                  "--log-dir", str(workdir / job.replace(":", "-"))],
+                                 capture_output=True, text=True, timeout=600)
+            print(f"{job}: fly exit {run.returncode}: {run.stderr.strip().splitlines()[-2:]}", flush=True)
+        finally:
+            px4.stop(keep=True)
+        logs += sorted(glob.glob(str(px4.rundir / "rootfs" / "log" / "*" / "*.ulg")))
+    return logs
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("logs", nargs="*", help="ULog files")
+    parser.add_argument("--fly", nargs="+", metavar="MISSION:MODE", help="fly these on PX4 SITL first")
+    args = parser.parse_args()
+    logs = list(args.logs)
+    if args.fly:
+        logs += fly(args.fly, Path(tempfile.mkdtemp(prefix="measure-px4-")))
+    if not logs:
+        parser.error("no ULog given (and no --fly)")
+    results = [measure(path) for path in logs]
+    keys = [k for k in results[0] if k not in ("log", "samples")]
+    for r in results:
+        print(f"{r['log']}: {r['samples']} samples in flight; " + ", ".join(f"{k} {r[k]:.4g}" for k in keys))
+    print(f"# median over {len(results)} ULog(s)")
+    print("estimator:")
+    for k in keys:
+        value = float(np.median([r[k] for r in results]))
+        if k == "heading_bias_time":
+            continue  # the model shares bias_time_constant between position and heading (they agree)
+        print(f"  {k}: {max(0.0, value) if k == 'delay' else value:.3g}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
