@@ -82,6 +82,7 @@ def mission_from_mapping(data: object, origin: str, base_dir: Path | None = None
         source=origin,
         description=spec.description,
         faults=spec.faults,
+        wind=spec.wind,
     )
 
 

@@ -20,6 +20,7 @@ from missions.schema import (
 )
 from offboard.errors import InputError
 from offboard.faults import FaultSpec
+from offboard.model.wind import WindSpec
 from offboard.input_file import quote, shorten
 from offboard.model.params import VehicleParams
 from offboard.trajectory import (
@@ -69,6 +70,7 @@ class Mission:
     description: str = ""
     geofence: Geofence = Geofence()
     faults: FaultSpec | None = None
+    wind: WindSpec | None = None
 
     def replace(self, **changes) -> "Mission":
         return dataclasses.replace(self, **changes)

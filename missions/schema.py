@@ -19,6 +19,8 @@ Positions are ENU metres about the take-off point (z up).
     land: {speed: 0.5}
     faults: {packet_loss: 0.2, motor: {rotor: 1, efficiency: 0.7, start: 5}}   # optional, the
                                    # embedded mock injects them (offboard.faults.FaultSpec)
+    wind: {velocity: [3, 0, 0], turbulence: moderate}   # optional: steady ENU wind [m/s] + Dryden
+                                   # (MIL-F-8785C none|light|moderate|severe), offboard.model.wind
 
 A segment that starts somewhere other than where the previous one ended (position, velocity,
 acceleration, yaw) is entered through a smooth lead-in segment named ``<name>_lead_in``.
@@ -40,6 +42,7 @@ from offboard.input_file import join_key_path, quote
 from offboard.model.params import NAME_PATTERN
 
 from offboard.faults import FaultSpec
+from offboard.model.wind import WindSpec
 SETPOINT_MODES = ("attitude", "rates", "actuators")
 
 # Every number is a strict float (a YAML boolean or a quoted number is refused), finite, and in
@@ -242,6 +245,7 @@ class MissionSpec(_Strict):
     segments: list[Segment] = Field(min_length=1, max_length=MAX_SEGMENTS)
     land: Land = Land()
     faults: FaultSpec | None = Field(None, description="faults the embedded mock vehicle injects")
+    wind: WindSpec | None = Field(None, description="steady wind + Dryden turbulence (simulate and the embedded mock)")
 
     @field_validator("gains")
     @classmethod

@@ -38,9 +38,9 @@ from offboard.client.flight_step import FlightStep
 from offboard.errors import InputError
 from offboard.log import FlightLog
 from offboard.model.state import State
+from offboard.model.wind import air_drag_force
 
 Vec3 = tuple[float, float, float]
-AIR_DENSITY = 1.225  # kg/m^3, sea level ISA
 
 
 @dataclass(frozen=True)
@@ -48,10 +48,9 @@ class Wind:
     """A gust: the air velocity (ENU [m/s]) rises smoothly (min-jerk over ``rise`` s) from 0 to
     ``velocity`` at ``start`` s, holds for ``duration`` s and falls back over ``rise`` s.
 
-    The force on the vehicle is quadratic drag on the air-relative velocity,
-    ``F = 1/2 rho CdA |w - v| (w - v)`` (``drag_area`` = Cd A [m^2], about 0.1 m^2 for an
-    x500-sized frame), plus ``linear_drag * w`` so the plant's own linear drag acts on the
-    air-relative velocity as well.
+    The force on the vehicle is ``offboard.model.wind.air_drag_force`` (quadratic drag on the
+    air-relative velocity, ``drag_area`` = Cd A [m^2]). A steady wind with Dryden turbulence is
+    ``offboard.model.wind.WindField``.
     """
 
     velocity: Vec3 = (3.0, 0.0, 0.0)
@@ -71,10 +70,7 @@ class Wind:
         return (self.velocity[0] * h, self.velocity[1] * h, self.velocity[2] * h)
 
     def force(self, t: float, state: State, linear_drag: float) -> Vec3:
-        wx, wy, wz = self.air_velocity(t)
-        rx, ry, rz = wx - state.vx, wy - state.vy, wz - state.vz
-        k = 0.5 * AIR_DENSITY * self.drag_area * math.sqrt(rx * rx + ry * ry + rz * rz)
-        return (k * rx + linear_drag * wx, k * ry + linear_drag * wy, k * rz + linear_drag * wz)
+        return air_drag_force(self.air_velocity(t), state, linear_drag, self.drag_area)
 
 
 @dataclass(frozen=True)
@@ -154,8 +150,9 @@ def simulate(
 
     ``controller``: None (the mission's), a law's name or a Controller. ``plant_params``: the
     simulated vehicle (default: the mission's; the controller always gets the mission's).
-    ``wind``: a ``Wind`` gust, or an ENU air velocity (3 floats) for a steady wind that rises
-    over the first 0.5 s. ``sensor_noise``: a ``SensorNoise`` (or True for the defaults), drawn
+    ``wind``: a ``Wind`` gust, an ``offboard.model.wind.WindField`` (steady + Dryden
+    turbulence), or an ENU air velocity (3 floats) for a steady wind that rises over the first
+    0.5 s; None: the mission's ``wind`` section, if any. ``sensor_noise``: a ``SensorNoise`` (or True for the defaults), drawn
     from ``numpy.random.default_rng(seed)``. ``progress(t, duration)`` is called about once per
     simulated second.
 
@@ -168,6 +165,10 @@ def simulate(
     the exact state; ``sensor_noise`` is added to the estimate).
     """
     mode = setpoint or "torques"
+    if wind is None and mission.wind is not None:
+        from offboard.model.wind import WindField
+
+        wind = WindField(mission.wind, seed)
     if mode not in SIMULATED_SETPOINTS:
         raise InputError(f"setpoint {setpoint!r}: expected one of {', '.join(SIMULATED_SETPOINTS)}")
     if wind is not None and not hasattr(wind, "force"):

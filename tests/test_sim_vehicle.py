@@ -70,10 +70,14 @@ def test_simulate_predicts_fly_through_the_mock(tmp_path):
     law, mode = "sliding_mode", "attitude"
     path = tmp_path / "short_figure8.yaml"
     path.write_text(SHORT_FIGURE8)
-    run = subprocess.run(CLI + ["fly", str(path), "--controller", law, "--setpoint", mode, "--speed", "4",
+    run = subprocess.run(CLI + ["fly", str(path), "--controller", law, "--setpoint", mode, "--speed", "2",
                                 "--log-dir", str(tmp_path / "fly")], capture_output=True, text=True, timeout=180)
     assert run.returncode == 0, run.stderr[-2000:]
-    flown = json.loads((tmp_path / "fly" / "summary.json").read_text())["segments"]["figure8"]["position_rmse"]
+    summary = json.loads((tmp_path / "fly" / "summary.json").read_text())
+    missed = summary["meta"]["missed_deadlines"] / max(1, summary["meta"]["ticks"])
+    if missed > 0.05:  # a starved client answers late: no longer the same loop as simulate's
+        pytest.skip(f"machine too loaded for a like-for-like flight: {missed:.0%} of the samples missed")
+    flown = summary["segments"]["figure8"]["position_rmse"]
     predicted = simulate(load_mission(str(path)), controller=law, setpoint=mode).meta["seen"]["figure8"]["position_rmse"]
     assert predicted == pytest.approx(flown, rel=0.10), (predicted, flown)
 

@@ -86,6 +86,9 @@ def prepare(args):
     address = parse_url(args.connect) if args.connect else None
     if address is not None and args.speed != 1.0:
         raise InputError("--speed applies to the embedded mock vehicle only; not with --connect")
+    if address is not None and mission.wind is not None:
+        raise InputError(f"{mission.source}: wind: blows in the embedded mock vehicle and simulate only; with "
+                         "--connect start the vehicle with `quad-offboard vehicle --wind ...` instead")
     if address is not None and args.estimator is not None:
         raise InputError("--estimator applies to the embedded mock vehicle only; not with --connect")
     if args.estimator is not None:
@@ -115,7 +118,7 @@ class EmbeddedVehicle:
     """
 
     def __init__(self, params_file: Path, api_port: int, speed: float, log_path: Path,
-                 signing_key_file: Path | None = None, faults=None, estimator: str | None = None):
+                 signing_key_file: Path | None = None, faults=None, estimator: str | None = None, wind=None):
         self.command = [
             sys.executable, "-m", "offboard.cli", "vehicle", "--vehicle", str(params_file),
             "--speed", f"{speed:g}", "--api-port", str(api_port), "--api-bind-port", "0", "--gcs-port", "0",
@@ -126,6 +129,8 @@ class EmbeddedVehicle:
             self.command += ["--faults", faults.model_dump_json()]
         if estimator is not None:
             self.command += ["--estimator", estimator]
+        if wind is not None:
+            self.command += ["--wind", wind.model_dump_json()]
         self.log_path = log_path
         self._log = open(log_path, "wb")
         self.process = subprocess.Popen(
@@ -237,7 +242,7 @@ async def _fly(mission, controller, address, mqtt, log_dir: Path, speed: float, 
         if embedded:
             params_file = log_dir / "vehicle.yaml"
             vehicle = EmbeddedVehicle(params_file, link.local_port, speed, log_dir / "vehicle.log", signing_key_file,
-                                      mission.faults, estimator)
+                                      mission.faults, estimator, mission.wind)
             options.connect_timeout = 60.0  # the mock's first heartbeat waits for its imports and JIT
         if connect_timeout is not None:
             options.connect_timeout = connect_timeout

@@ -36,7 +36,10 @@ def register(subparsers) -> None:
     parser.add_argument("--plot", action="store_true", help="also write PNG plots into the log directory")
     parser.add_argument("--rate", type=float, metavar="HZ", help="control rate (default: the mission's, 250 Hz)")
     parser.add_argument("--physics-dt", type=float, default=1e-3, metavar="S", help="RK4 step (default 0.001 s)")
-    parser.add_argument("--wind", metavar="VE,VN,VU", help="steady wind, ENU air velocity [m/s], e.g. 3,0,0")
+    parser.add_argument("--wind", metavar="VE,VN,VU", help="steady wind, ENU air velocity [m/s], e.g. 3,0,0 "
+                        "(or a mapping as the mission's wind section); default: the mission's")
+    parser.add_argument("--turbulence", choices=("none", "light", "moderate", "severe"),
+                        help="Dryden turbulence (MIL-F-8785C intensity) on top of the wind, seeded by --seed")
     parser.add_argument("--noise", action="store_true", help="add the default sensor noise to what the law sees")
     parser.add_argument("--seed", type=int, default=0, help="random seed of the sensor noise, estimator and turbulence")
     parser.add_argument("--setpoint", choices=SIMULATED_SETPOINTS,
@@ -64,6 +67,7 @@ def run(args) -> int:
     from missions import load_mission
     from offboard.model.params import load_params
     from offboard.model.estimator import load_estimator
+    from offboard.model.wind import WindField, parse_wind
     from offboard.sim import simulate
 
     mission = load_mission(args.mission)
@@ -73,13 +77,12 @@ def run(args) -> int:
     if args.vehicle:
         mission = mission.replace(vehicle=load_params(args.vehicle), vehicle_name=args.vehicle)
     wind = None
-    if args.wind:
-        try:
-            wind = tuple(float(v) for v in args.wind.split(","))
-        except ValueError:
-            wind = ()
-        if len(wind) != 3:
-            raise InputError(f"--wind {args.wind!r}: expected three numbers VE,VN,VU [m/s]")
+    if args.wind or args.turbulence:
+        spec = parse_wind(args.wind, args.turbulence, mission.wind)
+        if spec.turbulence == "none" and args.wind and not args.wind.lstrip().startswith("{"):
+            wind = spec.velocity  # a steady wind rising over 0.5 s (offboard.sim.Wind)
+        else:
+            wind = WindField(spec, args.seed)
     setpoint = args.setpoint or mission.setpoint
     options = {"physics_dt": args.physics_dt, "control_rate_hz": args.rate, "wind": wind,
                "sensor_noise": True if args.noise else None, "seed": args.seed, "setpoint": setpoint,

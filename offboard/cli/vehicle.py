@@ -79,7 +79,11 @@ def register(subparsers) -> None:
                         help="what the telemetry reports: ideal (default, the exact state), px4_sih (PX4 EKF2 "
                              "on SIH: 125 Hz, noise, wandering biases; the px4_sih preset's estimator section) "
                              "or an estimator YAML file")
-    parser.add_argument("--seed", type=int, default=0, help="random seed of the estimator model")
+    parser.add_argument("--seed", type=int, default=0, help="random seed of the estimator model and the turbulence")
+    parser.add_argument("--wind", metavar="VE,VN,VU|MAPPING",
+                        help="steady wind, ENU air velocity [m/s] (or a mapping as a mission's wind section)")
+    parser.add_argument("--turbulence", choices=("none", "light", "moderate", "severe"),
+                        help="Dryden turbulence (MIL-F-8785C intensity) on top of the wind")
     parser.add_argument("--quiet", action="store_true", help="print nothing but errors")
     parser.set_defaults(func=run)
 
@@ -132,6 +136,7 @@ def fault_spec(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
+    from offboard.model.wind import parse_wind
     from offboard.signing import load_signing_key
     from offboard.vehicle.server import DEFAULT_HOME, VehicleConfig, serve_forever
 
@@ -157,6 +162,7 @@ def run(args: argparse.Namespace) -> int:
         faults=fault_spec(args),
         estimator=args.estimator,
         seed=args.seed,
+        wind=parse_wind(args.wind, args.turbulence),
     )
     if not config.api_port and not config.gcs_port:
         raise InputError("--api-port 0 and --gcs-port 0: the vehicle needs at least one link")

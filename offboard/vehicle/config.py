@@ -34,7 +34,8 @@ class VehicleConfig:
     require_signing: bool = False  # refuse unsigned packets too (needs signing_key)
     faults: FaultSpec | None = None  # injected faults (offboard.faults)
     estimator: str | None = None  # what the telemetry reports: None/"ideal" the truth, "px4_sih" or a file
-    seed: int = 0  # of the estimator model's noise
+    seed: int = 0  # of the estimator model's noise and the turbulence
+    wind: object | None = None  # offboard.model.wind.WindSpec: steady wind + Dryden turbulence
 
     def validated(self) -> "VehicleConfig":
         if not (self.speed >= 0 and math.isfinite(self.speed)):

@@ -87,8 +87,11 @@ class VehicleServer:
         estimator = load_estimator(config.estimator)
         if estimator is not None:
             estimator.reset(config.seed)
+        from offboard.model.wind import WindField
+
+        wind = WindField(config.wind, config.seed) if config.wind is not None else None
         self.vehicle = SimulatedVehicle(params, config.control_rate_hz, config.physics_rate_hz, faults=self.faults,
-                                        estimator=estimator)
+                                        estimator=estimator, wind=wind)
         self.autopilot = self.vehicle.autopilot
         for name, value in config.parameters.items():
             problem = self.autopilot.parameters.set(name, value)

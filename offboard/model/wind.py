@@ -1,0 +1,199 @@
+"""Wind: a steady wind plus Dryden turbulence (MIL-F-8785C), seeded, and the drag it exerts.
+
+    field = WindField(WindSpec(velocity=(3, 0, 0), turbulence="moderate"), seed=1)
+    field.air_velocity(t)              # ENU [m/s]
+    field.force(t, state, linear_drag) # ENU [N], what the plant integrates
+
+**Drag** (:func:`air_drag_force`, the one formula every wind uses): quadratic drag on the
+air-relative velocity, ``F = 1/2 rho CdA |w - v| (w - v)`` (``drag_area`` = Cd A [m^2], about
+0.1 m^2 for an x500-sized frame), plus ``linear_drag * w`` so that the plant's own linear drag
+acts on the air-relative velocity as well.
+
+**Turbulence**: MIL-F-8785C's low-altitude Dryden model (h below 1000 ft), the intensities
+of its "light", "moderate" and "severe" levels: the wind at 20 ft W20 = 15, 30, 45 knots;
+``sigma_w = 0.1 W20``, ``sigma_u = sigma_v = sigma_w / (0.177 + 0.000823 h)^0.4``; scale
+lengths ``L_w = h``, ``L_u = L_v = h / (0.177 + 0.000823 h)^1.2`` (h in feet, at least
+10 ft, the model's floor). Spectra (Taylor's frozen turbulence carried past at speed V):
+``H_u(s) = sigma_u sqrt(2 L_u / (pi V)) / (1 + (L_u / V) s)`` and
+``H_v,w(s) = sigma sqrt(L / (pi V)) (1 + sqrt(3) (L / V) s) / (1 + (L / V) s)^2``.
+Each is discretised exactly (zero-order hold, ``scipy.signal.cont2discrete``) at ``TURBULENCE_DT``
+and driven by seeded white noise, scaled so that its stationary standard deviation is the
+model's sigma (``scipy.linalg.solve_discrete_lyapunov``). u is along the steady wind (east
+without one), v across it, w up. V is the steady wind speed, at least ``MIN_CARRY_SPEED``: a
+hovering multicopter's airspeed is the wind. h is ``reference_height`` (default 2 m).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+AIR_DENSITY = 1.225  # kg/m^3, sea level ISA
+KNOT = 0.514444  # m/s
+FOOT = 0.3048  # m
+W20_KNOTS = {"light": 15.0, "moderate": 30.0, "severe": 45.0}  # MIL-F-8785C, wind speed at 20 ft
+TURBULENCE_LEVELS = ("none", *W20_KNOTS)
+TURBULENCE_DT = 0.01  # s, the turbulence filters' step
+MIN_CARRY_SPEED = 1.0  # m/s
+MIN_HEIGHT_FT = 10.0
+BLOCK = 4096  # turbulence samples drawn at a time
+
+
+def air_drag_force(air, state, linear_drag: float, drag_area: float):
+    """ENU force [N] on a vehicle with velocity ``state.v*`` in air moving at ``air`` (ENU [m/s])."""
+    wx, wy, wz = air
+    rx, ry, rz = wx - state.vx, wy - state.vy, wz - state.vz
+    k = 0.5 * AIR_DENSITY * drag_area * math.sqrt(rx * rx + ry * ry + rz * rz)
+    return (k * rx + linear_drag * wx, k * ry + linear_drag * wy, k * rz + linear_drag * wz)
+
+
+class WindSpec(BaseModel):
+    """A mission's ``wind`` section (and ``--wind``/``--turbulence``)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+    velocity: tuple[float, float, float] = Field((0.0, 0.0, 0.0), description="steady wind, ENU air velocity [m/s]")
+    turbulence: Literal[TURBULENCE_LEVELS] = Field("none", description="MIL-F-8785C Dryden intensity")
+    drag_area: float = Field(0.1, gt=0.0, le=10.0, description="Cd A [m^2]")
+    reference_height: float = Field(2.0, gt=0.0, le=300.0, description="height of the turbulence scales [m]")
+
+    @field_validator("velocity")
+    @classmethod
+    def _bounded(cls, velocity):
+        if any(abs(v) > 40.0 for v in velocity):
+            raise ValueError("each component within +-40 m/s")
+        return velocity
+
+
+def dryden_parameters(level: str, height: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """((sigma_u, sigma_v, sigma_w) [m/s], (L_u, L_v, L_w) [m]) at ``height`` [m]."""
+    h = max(height / FOOT, MIN_HEIGHT_FT)
+    sigma_w = 0.1 * W20_KNOTS[level] * KNOT
+    ratio = 0.177 + 0.000823 * h
+    sigma_u = sigma_w / ratio ** 0.4
+    length_u = h / ratio ** 1.2 * FOOT
+    return (sigma_u, sigma_u, sigma_w), (length_u, length_u, h * FOOT)
+
+
+def _forming_filter(sigma: float, length: float, speed: float, second_order: bool):
+    """Discrete transfer function (b, a) of one Dryden component at TURBULENCE_DT, scaled so
+    that unit white noise in gives ``sigma`` out (stationary)."""
+    from scipy.linalg import solve_discrete_lyapunov
+    from scipy.signal import cont2discrete, ss2tf, tf2ss
+
+    tau = length / speed
+    if second_order:
+        numerator, denominator = [math.sqrt(3.0) * tau, 1.0], [tau * tau, 2.0 * tau, 1.0]
+    else:
+        numerator, denominator = [1.0], [tau, 1.0]
+    a, b, c, d = tf2ss(numerator, denominator)
+    ad, bd, cd, _, _ = cont2discrete((a, b, c, d), TURBULENCE_DT, method="zoh")
+    covariance = solve_discrete_lyapunov(ad, bd @ bd.T)
+    scale = sigma / math.sqrt(float((cd @ covariance @ cd.T).item()))
+    numerator, denominator = ss2tf(ad, bd * scale, cd, np.zeros((1, 1)))
+    return np.atleast_1d(numerator[0]), denominator
+
+
+class WindField:
+    """The air velocity at vehicle time t: steady + turbulence (advanced on demand, t must not
+    go back by more than a filter step; a new ``seed`` repeats nothing of another)."""
+
+    def __init__(self, spec: WindSpec, seed: int = 0) -> None:
+        self.spec = spec
+        self.steady = tuple(float(v) for v in spec.velocity)
+        self.drag_area = spec.drag_area
+        speed_xy = math.hypot(self.steady[0], self.steady[1])
+        self._along = (self.steady[0] / speed_xy, self.steady[1] / speed_xy) if speed_xy > 1e-6 else (1.0, 0.0)
+        self._filters = None
+        self.sigmas = (0.0, 0.0, 0.0)
+        self.lengths = (0.0, 0.0, 0.0)
+        if spec.turbulence != "none":
+            carry = max(math.sqrt(sum(v * v for v in self.steady)), MIN_CARRY_SPEED)
+            self.sigmas, self.lengths = dryden_parameters(spec.turbulence, spec.reference_height)
+            self._filters = [_forming_filter(s, length, carry, second_order=axis > 0)
+                             for axis, (s, length) in enumerate(zip(self.sigmas, self.lengths))]
+            self._rng = np.random.default_rng((seed, 0x57494E44))  # a stream apart from the estimator's
+            self._memory = [np.zeros(len(a) - 1) for _, a in self._filters]
+            # start from the stationary distribution: run the filters for ten of their time constants
+            self._filter_block(min(int(10.0 * max(self.lengths) / carry / TURBULENCE_DT) + 1, 1_000_000))
+            self._block = self._filter_block(BLOCK)
+            self._index = -1
+        self._t = 0.0
+        self._gust = (0.0, 0.0, 0.0)
+
+    def describe(self) -> dict:
+        return {**self.spec.model_dump(), "sigma_uvw": self.sigmas, "length_uvw": self.lengths}
+
+    def _filter_block(self, steps: int) -> list[tuple[float, float, float]]:
+        """The next ``steps`` turbulence samples (u, v, w), ENU, the filters' memory carried on."""
+        from scipy.signal import lfilter
+
+        noise = self._rng.standard_normal((3, steps))
+        axes = []
+        for axis, (b, a) in enumerate(self._filters):
+            out, self._memory[axis] = lfilter(b, a, noise[axis], zi=self._memory[axis])
+            axes.append(out)
+        ex, ey = self._along
+        u, v, w = axes
+        return list(zip((u * ex - v * ey).tolist(), (u * ey + v * ex).tolist(), w.tolist()))
+
+    def _advance(self) -> None:
+        self._index += 1
+        if self._index >= len(self._block):
+            self._block = self._filter_block(BLOCK)
+            self._index = 0
+        self._gust = self._block[self._index]
+
+    def air_velocity(self, t: float) -> tuple[float, float, float]:
+        if self._filters is not None:
+            while self._t + TURBULENCE_DT <= t + 1e-9:
+                self._advance()
+                self._t += TURBULENCE_DT
+        g = self._gust
+        s = self.steady
+        return (s[0] + g[0], s[1] + g[1], s[2] + g[2])
+
+    def force(self, t: float, state, linear_drag: float):
+        return air_drag_force(self.air_velocity(t), state, linear_drag, self.drag_area)
+
+
+def parse_wind(text: str | None, turbulence: str | None = None, base: WindSpec | None = None) -> WindSpec | None:
+    """``--wind VE,VN,VU`` (or a YAML/JSON mapping of a WindSpec) and ``--turbulence LEVEL`` over
+    ``base`` (the mission's section); None when there is no wind at all."""
+    from pydantic import ValidationError
+
+    from offboard.errors import InputError
+
+    values = base.model_dump() if base is not None else {}
+    if text:
+        if text.lstrip().startswith("{"):
+            import yaml
+
+            try:
+                mapping = yaml.safe_load(text)
+            except yaml.YAMLError as error:
+                raise InputError(f"--wind: not a mapping: {error}") from None
+            if not isinstance(mapping, dict):
+                raise InputError("--wind: expected VE,VN,VU or a mapping {velocity: [...], turbulence: ...}")
+            values.update(mapping)
+        else:
+            try:
+                velocity = tuple(float(v) for v in text.split(","))
+            except ValueError:
+                velocity = ()
+            if len(velocity) != 3 or not all(math.isfinite(v) for v in velocity):
+                raise InputError(f"--wind {text!r}: expected three numbers VE,VN,VU [m/s]")
+            values["velocity"] = velocity
+    if turbulence is not None:
+        values["turbulence"] = turbulence
+    if not values:
+        return None
+    try:
+        return WindSpec.model_validate(values)
+    except ValidationError as error:
+        first = error.errors()[0]
+        where = ".".join(str(v) for v in first["loc"]) or "wind"
+        raise InputError(f"wind: {where}: {first['msg']}") from None

@@ -1,0 +1,72 @@
+"""Wind (offboard.model.wind): MIL-F-8785C Dryden intensities and scales, the turbulence's
+statistics, seeds, the mission key and the CLI options, and its push on a flight."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from missions import load_mission
+from offboard.cli import main
+from offboard.errors import InputError
+from offboard.model.wind import TURBULENCE_DT, WindField, WindSpec, dryden_parameters, parse_wind
+from offboard.sim import simulate
+
+
+def test_dryden_intensities_grow_with_the_level_and_follow_mil_f_8785c():
+    sigmas = [dryden_parameters(level, 10.0)[0] for level in ("light", "moderate", "severe")]
+    assert sigmas[0][2] == pytest.approx(0.1 * 15 * 0.514444)  # sigma_w = 0.1 W20
+    assert sigmas[0][2] < sigmas[1][2] < sigmas[2][2]
+    (su, sv, sw), (lu, lv, lw) = dryden_parameters("moderate", 30.48)  # 100 ft
+    assert su == sv and su / sw == pytest.approx(1 / (0.177 + 0.0823) ** 0.4)
+    assert lw == pytest.approx(30.48) and lu == pytest.approx(100 / (0.177 + 0.0823) ** 1.2 * 0.3048)
+
+
+def test_turbulence_has_its_sigma_and_a_seed_repeats_it():
+    spec = WindSpec(velocity=(5.0, 0.0, 0.0), turbulence="moderate", reference_height=10.0)
+    field = WindField(spec, seed=1)
+    samples = np.array([field.air_velocity(k * TURBULENCE_DT) for k in range(60000)])
+    su, sv, sw = field.sigmas
+    assert np.mean(samples[:, 0]) == pytest.approx(5.0, abs=1.0 * su)
+    assert np.std(samples[:, 2]) == pytest.approx(sw, rel=0.2)  # L_w / V = 2 s: many correlation times
+    assert np.std(samples[:, 1]) == pytest.approx(sv, rel=0.5)
+    again = WindField(spec, seed=1)
+    other = WindField(spec, seed=2)
+    first = [again.air_velocity(k * 0.004) for k in range(100)]
+    assert first == [WindField(spec, seed=1).air_velocity(k * 0.004) for k in range(100)]
+    assert first != [other.air_velocity(k * 0.004) for k in range(100)]
+    calm = WindField(WindSpec(velocity=(1.0, 2.0, 0.0)))
+    assert calm.air_velocity(3.0) == (1.0, 2.0, 0.0)
+
+
+def test_wind_options_and_sections_are_checked():
+    assert parse_wind(None) is None
+    assert parse_wind("3,0,0").velocity == (3.0, 0.0, 0.0)
+    assert parse_wind("{velocity: [0, 2, 0], turbulence: light}").turbulence == "light"
+    assert parse_wind(None, "severe", WindSpec(velocity=(1, 0, 0))).velocity == (1.0, 0.0, 0.0)
+    for text, message in (("3,0", "expected three numbers"), ("nan,0,0", "expected three numbers"),
+                          ("{velocity: [99, 0, 0]}", "velocity"), ("{turbulence: gale}", "turbulence"),
+                          ("{gust: 1}", "gust")):
+        with pytest.raises(InputError, match=message):
+            parse_wind(text)
+
+
+def test_turbulence_costs_tracking_through_the_vehicle_and_the_mission_key_flies_it(tmp_path):
+    mission = load_mission("hover")
+    mission = mission.replace(segments=mission.segments[:1])
+    calm = simulate(mission, setpoint="rates").summary()["overall"]["position_rmse"]
+    windy = mission.replace(wind=WindSpec(velocity=(2.0, 0.0, 0.0), turbulence="moderate"))
+    rough = simulate(windy, setpoint="rates", seed=3)
+    assert rough.summary()["overall"]["position_rmse"] > 2.0 * calm
+    assert rough.meta["wind"]["turbulence"] == "moderate" and rough.meta["wind"]["sigma_uvw"][2] > 0.0
+    path = tmp_path / "windy.yaml"
+    path.write_text("takeoff_altitude: 1.0\nsegments:\n  - {type: hover, duration: 1.0}\n"
+                    "wind: {velocity: [0, 2, 0], turbulence: light}\n")
+    assert load_mission(str(path)).wind.turbulence == "light"
+    assert main(["simulate", str(path), "--setpoint", "rates", "--log-dir", str(tmp_path / "log")]) == 0
+    path.write_text("takeoff_altitude: 1.0\nsegments:\n  - {type: hover, duration: 1.0}\n"
+                    "wind: {velocity: [0, 2, 0], turbulence: hurricane}\n")
+    assert main(["check", str(path)]) == 2
+    assert main(["simulate", str(path), "--turbulence", "light", "--wind", "1,2"]) == 2
