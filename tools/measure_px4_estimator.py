@@ -15,11 +15,14 @@ timestamps, ``vehicle_attitude`` against ``vehicle_attitude_groundtruth`` and
 * output rate: estimate samples per second;
 * delay: the lag of the truth that best explains the velocity estimate (least squares over
   0-150 ms in 2 ms steps);
-* each error (estimate minus the lagged truth) less its mean over the flight (a constant offset
-  is the estimator's frame origin, e.g. its reference altitude, which shifts the whole flight
-  and not the tracking) split at 0.5 s into a slow part (its std is the bias std; its
-  autocorrelation's 1/e time the bias time constant) and the fast rest (its std is the white
-  noise).
+* each error (estimate minus the lagged truth) split at 0.5 s into a slow part, the bias, and
+  the fast rest, whose std is the white noise. The bias's std and correlation time are those of
+  the first-order Gauss-Markov process whose structure function (the mean square change over
+  lags of 0.5-12 s) fits the slow part: blind to a constant offset (the estimator's frame
+  origin, e.g. its reference altitude, which shifts the whole flight and not the tracking), and
+  not shortened by the flight's length as an autocorrelation of a mean-removed record is. Over
+  ~40 s flights a correlation time much longer than 12 s is poorly known; its drift rate
+  ``sigma^2 / T`` is what the fit pins down.
 
 Prints per log and the median over the logs, as YAML to paste into a preset.
 """
@@ -43,6 +46,8 @@ sys.path.insert(0, str(ROOT))
 TOPICS = ["vehicle_local_position", "vehicle_local_position_groundtruth", "vehicle_attitude",
           "vehicle_attitude_groundtruth", "vehicle_angular_velocity", "vehicle_angular_velocity_groundtruth"]
 SPLIT = 0.5  # s: slower error is bias, faster is noise
+LAGS = (0.5, 1.0, 2.0, 3.0, 5.0, 8.0, 12.0)  # s, the structure function's lags
+MAX_TIME_CONSTANT = 120.0  # s; a fit at this bound means: drift only (sigma^2 / T is what is known)
 
 
 def _topic(ulog, name):
@@ -64,24 +69,35 @@ def _lowpass(values: np.ndarray, dt: float, tau: float) -> np.ndarray:
     return out
 
 
-def _correlation_time(slow: np.ndarray, dt: float) -> float:
-    x = slow - slow.mean()
-    if not np.any(x):
-        return math.nan
-    n = len(x)
-    spectrum = np.fft.rfft(x, 2 * n)
-    acf = np.fft.irfft(spectrum * np.conj(spectrum))[:n]
-    acf /= acf[0]
-    below = np.nonzero(acf < math.exp(-1.0))[0]
-    return float(below[0] * dt) if len(below) else float(n * dt)
+def _gauss_markov_fit(slow: np.ndarray, dt: float) -> tuple[float, float]:
+    """(sigma, T) of the first-order Gauss-Markov process whose structure function
+    ``D(lag) = E[(b(t + lag) - b(t))^2] = 2 sigma^2 (1 - exp(-lag / T))`` best fits the series
+    over lags LAGS (blind to the series' mean, unlike its std or autocorrelation, which a
+    flight-long record with its mean removed shortens)."""
+    from scipy.optimize import curve_fit
+
+    lags, values = [], []
+    for lag in LAGS:
+        k = int(round(lag / dt))
+        if k < len(slow) // 3:
+            lags.append(k * dt)
+            values.append(float(np.mean((slow[k:] - slow[:-k]) ** 2)))
+    lags, values = np.array(lags), np.array(values)
+
+    def model(lag, sigma, tau):
+        return 2.0 * sigma * sigma * (1.0 - np.exp(-lag / tau))
+
+    start = (math.sqrt(max(values[-1], 1e-12) / 2.0), 2.0)
+    (sigma, tau), _ = curve_fit(model, lags, values, p0=start, bounds=([0.0, 0.1], [10.0, MAX_TIME_CONSTANT]))
+    return float(sigma), float(tau)
 
 
 def _split(error: np.ndarray, dt: float) -> tuple[float, float, float]:
     """(white noise std, bias std, bias correlation time [s]) of one error series."""
-    error = error - np.mean(error)
     slow = _lowpass(error, dt, SPLIT)
     fast = error - slow
-    return float(np.std(fast)), float(np.std(slow)), _correlation_time(slow, dt)
+    sigma, tau = _gauss_markov_fit(slow, dt)
+    return float(np.std(fast)), sigma, tau
 
 
 def _wrap(angle):
@@ -137,17 +153,23 @@ def measure(path: str) -> dict:
     g = _euler(*(att_truth[f"q[{i}]"] for i in range(4)))
     dta = float(np.median(np.diff(ta[keep])))
     angle_errors = [_wrap(e[i] - np.interp(ta[keep] - delay, tga, np.unwrap(g[i]))) for i in range(3)]
-    tilt = [_split(angle_errors[i], dta) for i in (0, 1)]
+    tilt = [_split(angle_errors[i], dta) for i in (0, 1)]  # (noise, sigma, T)
     out["attitude_noise"] = float(np.sqrt(np.mean([a[0] ** 2 for a in tilt])))
     out["attitude_bias"] = float(np.sqrt(np.mean([a[1] ** 2 for a in tilt])))
     heading = _split(angle_errors[2], dta)
-    out["heading_noise"], out["heading_bias"], out["heading_bias_time"] = heading
+    out["heading_noise"], out["heading_bias"], out["attitude_bias_time_constant"] = heading
 
     rates, rates_truth = _topic(ulog, "vehicle_angular_velocity"), _topic(ulog, "vehicle_angular_velocity_groundtruth")
     tr, tgr = rates["timestamp_sample"] * 1e-6, rates_truth["timestamp_sample"] * 1e-6
     keep = (tr >= t[0]) & (tr <= t[-1])
     rate_errors = [rates[f"xyz[{i}]"][keep] - np.interp(tr[keep], tgr, rates_truth[f"xyz[{i}]"]) for i in range(3)]
     out["rate_noise"] = float(np.sqrt(np.mean([np.var(r) for r in rate_errors])))
+
+    def drift(fits):  # the mean square change per second at short lags, 2 sigma^2 / T
+        return float(np.mean([2.0 * sigma * sigma / tau for _, sigma, tau in fits]))
+
+    out["drift"] = {"position_bias_xy": drift(pos[:2]), "position_bias_z": drift(pos[2:]),
+                    "velocity_bias": drift(vel), "attitude_bias": drift(tilt), "heading_bias": drift([heading])}
     return out
 
 
@@ -181,16 +203,23 @@ def main() -> int:
     if not logs:
         parser.error("no ULog given (and no --fly)")
     results = [measure(path) for path in logs]
-    keys = [k for k in results[0] if k not in ("log", "samples")]
+    keys = [k for k in results[0] if k not in ("log", "samples", "drift")]
     for r in results:
-        print(f"{r['log']}: {r['samples']} samples in flight; " + ", ".join(f"{k} {r[k]:.4g}" for k in keys))
+        print(f"{r['log']}: {r['samples']} samples in flight; " + ", ".join(f"{k} {r[k]:.4g}" for k in keys)
+              + "; drift " + ", ".join(f"{k} {v:.3g}" for k, v in r["drift"].items()))
+    summary = {k: float(np.median([r[k] for r in results])) for k in keys}
+    summary["delay"] = max(0.0, summary["delay"])
+    # sigma and T of a bias trade off over a short flight; its drift (2 sigma^2 / T, what moves
+    # the estimate over the law's time scales) is what is known: each bias gets the sigma that
+    # keeps the median drift at the median time constant
+    for key in ("position_bias_xy", "position_bias_z", "velocity_bias", "attitude_bias", "heading_bias"):
+        tau = summary[{"velocity_bias": "velocity_bias_time_constant", "attitude_bias": "attitude_bias_time_constant",
+                       "heading_bias": "attitude_bias_time_constant"}.get(key, "bias_time_constant")]
+        summary[key] = math.sqrt(float(np.median([r["drift"][key] for r in results])) * tau / 2.0)
     print(f"# median over {len(results)} ULog(s)")
     print("estimator:")
     for k in keys:
-        value = float(np.median([r[k] for r in results]))
-        if k == "heading_bias_time":
-            continue  # the model shares bias_time_constant between position and heading (they agree)
-        print(f"  {k}: {max(0.0, value) if k == 'delay' else value:.3g}")
+        print(f"  {k}: {summary[k]:.3g}")
     return 0
 
 

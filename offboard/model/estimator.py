@@ -12,7 +12,7 @@ out of the true state, one call per control period:
 * velocity: + a Gauss-Markov bias (``velocity_bias``, ``velocity_bias_time_constant``) + white
   noise (``velocity_noise``);
 * attitude: + Gauss-Markov biases (``heading_bias``, ``attitude_bias`` on roll and pitch,
-  ``bias_time_constant``) + white noise (``heading_noise``, ``attitude_noise``); body rates +
+  ``attitude_bias_time_constant``) + white noise (``heading_noise``, ``attitude_noise``); body rates +
   white noise (``rate_noise``).
 
 On the ground at rest (the true state within ``GROUND_HEIGHT`` of z = 0, the model's ground
@@ -57,7 +57,7 @@ class EstimatorParams(BaseModel):
     position_noise_z: float = Field(0.0, ge=0.0, le=10.0, description="white noise, std [m]")
     position_bias_xy: float = Field(0.0, ge=0.0, le=100.0, description="wandering bias, std [m]")
     position_bias_z: float = Field(0.0, ge=0.0, le=100.0, description="wandering bias, std [m]")
-    bias_time_constant: float = Field(30.0, gt=0.0, le=1e5, description="position and heading bias correlation time [s]")
+    bias_time_constant: float = Field(30.0, gt=0.0, le=1e5, description="position bias correlation time [s]")
     velocity_noise: float = Field(0.0, ge=0.0, le=10.0, description="white noise, std [m/s]")
     velocity_bias: float = Field(0.0, ge=0.0, le=10.0, description="wandering bias, std [m/s]")
     velocity_bias_time_constant: float = Field(2.0, gt=0.0, le=1e5, description="velocity bias correlation time [s]")
@@ -65,6 +65,7 @@ class EstimatorParams(BaseModel):
     heading_bias: float = Field(0.0, ge=0.0, le=1.0, description="wandering bias, std [rad]")
     attitude_noise: float = Field(0.0, ge=0.0, le=1.0, description="roll and pitch white noise, std [rad]")
     attitude_bias: float = Field(0.0, ge=0.0, le=1.0, description="roll and pitch wandering bias, std [rad]")
+    attitude_bias_time_constant: float = Field(5.0, gt=0.0, le=1e5, description="heading and tilt bias correlation time [s]")
     rate_noise: float = Field(0.0, ge=0.0, le=10.0, description="body-rate white noise, std [rad/s]")
 
 
@@ -161,10 +162,12 @@ class EstimatorModel:
         b[0] = a * b[0] + s * p.position_bias_xy * n[0]
         b[1] = a * b[1] + s * p.position_bias_xy * n[1]
         b[2] = a * b[2] + s * p.position_bias_z * n[2]
-        self.heading_bias = a * self.heading_bias + s * p.heading_bias * n[3]
+        aa = math.exp(-dt / p.attitude_bias_time_constant)
+        sa = math.sqrt(max(0.0, 1.0 - aa * aa))
+        self.heading_bias = aa * self.heading_bias + sa * p.heading_bias * n[3]
         tilt = self.tilt_bias
-        tilt[0] = a * tilt[0] + s * p.attitude_bias * n[19]
-        tilt[1] = a * tilt[1] + s * p.attitude_bias * n[20]
+        tilt[0] = aa * tilt[0] + sa * p.attitude_bias * n[19]
+        tilt[1] = aa * tilt[1] + sa * p.attitude_bias * n[20]
         av = math.exp(-dt / p.velocity_bias_time_constant)
         sv = math.sqrt(max(0.0, 1.0 - av * av)) * p.velocity_bias
         v = self.velocity_bias

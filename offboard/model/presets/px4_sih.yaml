@@ -29,24 +29,26 @@ angular_damping: 0.025
 # vehicle_rates_setpoint -> vehicle_angular_velocity in two SITL ULogs): first-order time
 # constant 2 * damping / frequency = 0.075 s.
 rate_loop_time_constant: 0.075
-# PX4 EKF2's output on SIH (what ODOMETRY reports) against SIH's ground truth: the median over
-# four SITL ULogs (figure8 and circle, rates and attitude setpoints, backstepping, PX4 v1.14 SIH
-# at 2x), measured by tools/measure_px4_estimator.py. The position and heading biases are the
-# slow part (below 2 rad/s) of the error less its flight mean (the frame's origin).
+# PX4 EKF2's output on SIH (what ODOMETRY reports) against SIH's ground truth, from four SITL
+# ULogs (figure8 and circle, rates and attitude setpoints, backstepping, PX4 SIH at 2x) by
+# tools/measure_px4_estimator.py: medians; each bias a Gauss-Markov process fitted to the
+# structure function of the error's slow part (below 2 rad/s), its std set by the median drift
+# 2 sigma^2 / T at the median T (over ~40 s flights only the drift is well known).
 estimator:
-  source: "tools/measure_px4_estimator.py on 4 PX4 SITL SIH ULogs (vehicle_local_position vs vehicle_local_position_groundtruth, vehicle_attitude vs vehicle_attitude_groundtruth), median"
+  source: "tools/measure_px4_estimator.py on 4 PX4 SITL SIH ULogs (vehicle_local_position vs vehicle_local_position_groundtruth, vehicle_attitude vs vehicle_attitude_groundtruth), medians"
   output_rate_hz: 125
   delay: 0.0
   position_noise_xy: 0.0158
   position_noise_z: 0.0202
-  position_bias_xy: 0.111
-  position_bias_z: 0.26
-  bias_time_constant: 3.08
+  position_bias_xy: 0.449
+  position_bias_z: 0.779
+  bias_time_constant: 68.2
   velocity_noise: 0.0373
-  velocity_bias: 0.171
-  velocity_bias_time_constant: 2.93
+  velocity_bias: 0.378
+  velocity_bias_time_constant: 21.3
   attitude_noise: 0.00345
-  attitude_bias: 0.0204
+  attitude_bias: 0.0153
+  attitude_bias_time_constant: 3.68
   heading_noise: 0.00771
-  heading_bias: 0.0321
+  heading_bias: 0.0414
   rate_noise: 0.0547
