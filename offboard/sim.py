@@ -1,6 +1,7 @@
 """The closed loop in one process: mission -> timeline -> controller -> mixer -> dynamics.
 
     log = simulate(load_mission("figure8"))                 # ideal state feedback, x500
+    log = simulate(load_mission("figure8"), setpoint="rates")  # through the mock's autopilot
     log.summary()["segments"]["figure8"]["position_rmse"]   # [m]
     log.write("logs/figure8")                               # flight.csv + summary.json
 
@@ -12,9 +13,9 @@ mode uses) and the motor commands are held constant (zero-order hold) over
 ``1 / (control_rate_hz * physics_dt)`` RK4 steps of the plant (``Quadrotor.step``), which
 starts on the ground at the origin (``ground=True``). The plant's parameters may differ from
 the controller's nominal ones (robustness: heavier, more inertia; the controller never
-knows). The simulator always flies the law's thrust and torques: the ``attitude`` and
-``rates`` setpoint modes are closed by the vehicle's own inner loops (the mock vehicle's
-job), so the mission's ``setpoint`` is recorded but not used here.
+knows). This is the ``torques`` mode (ideal inner loops); ``setpoint="attitude"``, ``"rates"``,
+``"actuators"`` or ``"position"`` fly the mission through the mock vehicle's autopilot instead
+(``offboard.sim_vehicle``), as ``fly`` flies the embedded mock.
 
 Every control step is logged (the true state, not the noisy one): ``FlightLog`` rows as in
 ``offboard.log``. ``log.meta`` holds the run's settings, ``wall_time`` [s],

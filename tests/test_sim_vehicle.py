@@ -66,11 +66,12 @@ def test_the_telemetry_rate_is_the_law_rate():
 
 @pytest.mark.timeout(200)
 def test_simulate_predicts_fly_through_the_mock(tmp_path):
-    # one pair here (a flight over UDP costs ~15 s); tools/bench_fidelity.py flies every law x mode
+    # one pair here (a real-time flight over UDP costs ~25 s; faster, a loaded machine starves the
+    # client into missed samples); tools/bench_fidelity.py --mock flies every law x mode
     law, mode = "sliding_mode", "attitude"
     path = tmp_path / "short_figure8.yaml"
     path.write_text(SHORT_FIGURE8)
-    run = subprocess.run(CLI + ["fly", str(path), "--controller", law, "--setpoint", mode, "--speed", "2",
+    run = subprocess.run(CLI + ["fly", str(path), "--controller", law, "--setpoint", mode, "--speed", "1",
                                 "--log-dir", str(tmp_path / "fly")], capture_output=True, text=True, timeout=180)
     assert run.returncode == 0, run.stderr[-2000:]
     summary = json.loads((tmp_path / "fly" / "summary.json").read_text())
