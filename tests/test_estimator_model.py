@@ -106,3 +106,12 @@ def test_the_mock_reports_its_estimate_no_faster_than_the_estimator_outputs():
         assert vehicle.estimate is not vehicle.state and vehicle.estimate.z != vehicle.state.z
     finally:
         server.close()
+
+
+def test_fly_takes_an_estimator_for_its_embedded_mock_only(capsys):
+    from offboard.cli import main
+
+    assert main(["fly", "hover", "--connect", "udpin://127.0.0.1:14999", "--estimator", "px4_sih"]) == 2
+    assert "--estimator applies to the embedded mock vehicle only" in capsys.readouterr().err
+    assert main(["fly", "hover", "--estimator", "kalman"]) == 2
+    assert "estimator 'kalman': expected ideal, px4_sih or a YAML file" in capsys.readouterr().err
