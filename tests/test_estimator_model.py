@@ -115,3 +115,13 @@ def test_fly_takes_an_estimator_for_its_embedded_mock_only(capsys):
     assert "--estimator applies to the embedded mock vehicle only" in capsys.readouterr().err
     assert main(["fly", "hover", "--estimator", "kalman"]) == 2
     assert "estimator 'kalman': expected ideal, px4_sih or a YAML file" in capsys.readouterr().err
+
+
+def test_the_px4_sih_estimate_settles_on_the_ground_as_the_client_waits_for():
+    from offboard.client.status import EstimateSettled
+
+    for seed in range(3):
+        model, settled = load_estimator("px4_sih"), EstimateSettled()
+        model.reset(seed)
+        results = [settled.update(model.update(State(k * 0.008))) for k in range(250)]
+        assert results[-1], settled.why_not

@@ -16,8 +16,9 @@ out of the true state, one call per control period:
   white noise (``rate_noise``).
 
 On the ground at rest (the true state within ``GROUND_HEIGHT`` of z = 0, the model's ground
-plane, and slower than ``REST_SPEED``) the biases hold and the velocity bias is zero: EKF2 fuses
-zero velocity while landed, and its errors grow with flight, not with time on the ground.
+plane, and slower than ``REST_SPEED``) the biases hold, the velocity bias is zero and the white
+noise is ``rest_noise_scale`` of its flight value: EKF2 fuses zero velocity while landed, and
+its errors grow with flight, not with time on the ground.
 
 A Gauss-Markov process ``b' = -b / T + w`` sampled every ``dt`` is ``b <- a b + sqrt(1 - a^2)
 sigma n`` with ``a = exp(-dt / T)``: its standard deviation stays ``sigma`` and its
@@ -67,6 +68,7 @@ class EstimatorParams(BaseModel):
     attitude_bias: float = Field(0.0, ge=0.0, le=1.0, description="roll and pitch wandering bias, std [rad]")
     attitude_bias_time_constant: float = Field(5.0, gt=0.0, le=1e5, description="heading and tilt bias correlation time [s]")
     rate_noise: float = Field(0.0, ge=0.0, le=10.0, description="body-rate white noise, std [rad/s]")
+    rest_noise_scale: float = Field(1.0, ge=0.0, le=1.0, description="the white noise's share on the ground at rest")
 
 
 def load_estimator(choice: str | Path | None, vehicle=None) -> "EstimatorModel | None":
@@ -153,9 +155,11 @@ class EstimatorModel:
         n = self.rng.standard_normal(21).tolist()
         at_rest = (truth.z <= GROUND_HEIGHT
                    and truth.vx * truth.vx + truth.vy * truth.vy + truth.vz * truth.vz < REST_SPEED * REST_SPEED)
+        quiet = 1.0
         if at_rest:
             dt = 0.0
             self.velocity_bias = [0.0, 0.0, 0.0]
+            quiet = p.rest_noise_scale
         a = math.exp(-dt / p.bias_time_constant)
         s = math.sqrt(max(0.0, 1.0 - a * a))
         b = self.position_bias
@@ -173,8 +177,9 @@ class EstimatorModel:
         v = self.velocity_bias
         for axis in range(3):
             v[axis] = av * v[axis] + sv * n[4 + axis]
-        xy, z, vel, att, rate = p.position_noise_xy, p.position_noise_z, p.velocity_noise, p.attitude_noise, p.rate_noise
-        yaw = truth.yaw + self.heading_bias + p.heading_noise * n[7]
+        xy, z, vel = quiet * p.position_noise_xy, quiet * p.position_noise_z, quiet * p.velocity_noise
+        att, rate = quiet * p.attitude_noise, quiet * p.rate_noise
+        yaw = truth.yaw + self.heading_bias + quiet * p.heading_noise * n[7]
         yaw = math.atan2(math.sin(yaw), math.cos(yaw))
         return State(t, truth.x + b[0] + xy * n[8], truth.y + b[1] + xy * n[9], truth.z + b[2] + z * n[10],
                      truth.vx + v[0] + vel * n[11], truth.vy + v[1] + vel * n[12], truth.vz + v[2] + vel * n[13],

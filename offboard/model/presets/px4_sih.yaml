@@ -52,3 +52,7 @@ estimator:
   heading_noise: 0.00771
   heading_bias: 0.0414
   rate_noise: 0.0547
+  # before take-off the same ULogs show 0.4-0.6 cm (xy) and 0.05-0.1 cm (z) of position noise
+  # against 1.6/2.0 cm in flight; PX4 passes the client's settled-estimate check (5 cm, 0.01 rad
+  # in 1 s) there
+  rest_noise_scale: 0.2
