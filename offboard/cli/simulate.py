@@ -1,6 +1,11 @@
 """``quad-offboard simulate MISSION``: fly a mission in process and log it.
 
     quad-offboard simulate figure8 [--controller NAME] [--vehicle PRESET|FILE] [--log-dir DIR] [--plot]
+                                   [--setpoint MODE] [--latency S] [--estimator ideal|px4_sih|FILE]
+
+``--setpoint`` (default: the mission's) flies the mission through the mock vehicle's autopilot
+(``offboard.sim_vehicle``); ``torques`` flies the law's thrust and torques straight through the
+mixer (ideal inner loops).
 
 Writes ``DIR/flight.csv`` and ``DIR/summary.json`` (default ``logs/<mission>-<timestamp>``),
 prints the position RMSE and max error per segment (a rich table and progress bar on a
@@ -21,6 +26,8 @@ CONTROLLERS = ("backstepping", "sliding_mode", "feedback_linearization", "pid")
 
 
 def register(subparsers) -> None:
+    from offboard.sim import SIMULATED_SETPOINTS
+
     parser = subparsers.add_parser("simulate", help="fly a mission in the in-process simulator")
     parser.add_argument("mission", metavar="MISSION", help="bundled mission name, mission.yaml or .plan file")
     parser.add_argument("--controller", choices=CONTROLLERS, help="control law (default: the mission's)")
@@ -29,9 +36,20 @@ def register(subparsers) -> None:
     parser.add_argument("--plot", action="store_true", help="also write PNG plots into the log directory")
     parser.add_argument("--rate", type=float, metavar="HZ", help="control rate (default: the mission's, 250 Hz)")
     parser.add_argument("--physics-dt", type=float, default=1e-3, metavar="S", help="RK4 step (default 0.001 s)")
-    parser.add_argument("--wind", metavar="VE,VN,VU", help="steady wind, ENU air velocity [m/s], e.g. 3,0,0")
+    parser.add_argument("--wind", metavar="VE,VN,VU", help="steady wind, ENU air velocity [m/s], e.g. 3,0,0 "
+                        "(or a mapping as the mission's wind section); default: the mission's")
+    parser.add_argument("--turbulence", choices=("none", "light", "moderate", "severe"),
+                        help="Dryden turbulence (MIL-F-8785C intensity) on top of the wind, seeded by --seed")
     parser.add_argument("--noise", action="store_true", help="add the default sensor noise to what the law sees")
-    parser.add_argument("--seed", type=int, default=0, help="random seed of the sensor noise")
+    parser.add_argument("--seed", type=int, default=0, help="random seed of the sensor noise, estimator and turbulence")
+    parser.add_argument("--setpoint", choices=SIMULATED_SETPOINTS,
+                        help="setpoint mode flown through the mock vehicle's autopilot (default: the mission's); "
+                             "torques: the law's thrust and torques through the mixer, no vehicle loops")
+    parser.add_argument("--estimator", metavar="ideal|px4_sih|FILE", default="ideal",
+                        help="what the law sees through the vehicle: ideal (default, the exact state), px4_sih "
+                             "(PX4 EKF2 on SIH) or an estimator YAML file")
+    parser.add_argument("--latency", type=float, default=0.0, metavar="S",
+                        help="link latency from an estimate to its setpoint reaching the vehicle (default 0)")
     parser.set_defaults(func=run)
 
 
@@ -48,6 +66,8 @@ def _format_rows(summary: dict) -> list[tuple[str, str, str, str]]:
 def run(args) -> int:
     from missions import load_mission
     from offboard.model.params import load_params
+    from offboard.model.estimator import load_estimator
+    from offboard.model.wind import WindField, parse_wind
     from offboard.sim import simulate
 
     mission = load_mission(args.mission)
@@ -57,18 +77,22 @@ def run(args) -> int:
     if args.vehicle:
         mission = mission.replace(vehicle=load_params(args.vehicle), vehicle_name=args.vehicle)
     wind = None
-    if args.wind:
-        try:
-            wind = tuple(float(v) for v in args.wind.split(","))
-        except ValueError:
-            wind = ()
-        if len(wind) != 3:
-            raise InputError(f"--wind {args.wind!r}: expected three numbers VE,VN,VU [m/s]")
+    if args.wind or args.turbulence:
+        spec = parse_wind(args.wind, args.turbulence, mission.wind)
+        if spec.turbulence == "none" and args.wind and not args.wind.lstrip().startswith("{"):
+            wind = spec.velocity  # a steady wind rising over 0.5 s (offboard.sim.Wind)
+        else:
+            wind = WindField(spec, args.seed)
+    setpoint = args.setpoint or mission.setpoint
     options = {"physics_dt": args.physics_dt, "control_rate_hz": args.rate, "wind": wind,
-               "sensor_noise": True if args.noise else None, "seed": args.seed}
+               "sensor_noise": True if args.noise else None, "seed": args.seed, "setpoint": setpoint,
+               "latency": args.latency, "estimator": load_estimator(args.estimator)}
+    if options["estimator"] is not None and setpoint == "torques":
+        raise InputError("--estimator flies through the vehicle: not with --setpoint torques")
     log_dir = Path(args.log_dir or f"logs/{mission.name}-{time.strftime('%Y%m%d-%H%M%S')}")
     tty = sys.stdout.isatty()
-    header = f"simulate {mission.name}: {mission.controller} on {mission.vehicle.name}, {args.rate or mission.control_rate_hz:g} Hz"
+    header = (f"simulate {mission.name}: {mission.controller} on {mission.vehicle.name}, "
+              f"{args.rate or mission.control_rate_hz:g} Hz, {setpoint} setpoints")
 
     if tty:
         from rich.console import Console
