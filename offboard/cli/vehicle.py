@@ -39,7 +39,7 @@ def register(subparsers) -> None:
     parser = subparsers.add_parser(
         "vehicle",
         help="run the PX4-like mock MAVLink vehicle",
-        description="Run the PX4-like mock vehicle over MAVLink/UDP until interrupted.",
+        description="Run the PX4-like mock vehicle over MAVLink (UDP, and a serial port or TCP) until interrupted.",
     )
     parser.add_argument("--vehicle", default="x500", metavar="PRESET|FILE",
                         help="preset name or YAML file (default x500)")
@@ -59,6 +59,10 @@ def register(subparsers) -> None:
                         help=f"local port of the API link (default {PX4_API_BIND_PORT} if free, else any)")
     parser.add_argument("--gcs-bind-port", type=int, default=None,
                         help=f"local port of the GCS link (default {PX4_GCS_BIND_PORT} if free, else any)")
+    parser.add_argument("--serial", metavar="DEVICE[:BAUD]",
+                        help="also serve a serial port (/dev/ttyUSB0, COM3; default 921600 baud), as PX4's TELEM2")
+    parser.add_argument("--tcp", type=int, metavar="PORT",
+                        help="also serve TCP connections on --bind:PORT (0: any free port), as a MAVLink router")
     parser.add_argument("--param", type=_parameter, action="append", default=[], metavar="NAME=VALUE",
                         help="set a vehicle parameter at start (repeatable), e.g. COM_OBL_RC_ACT=4")
     parser.add_argument("--signing-key", metavar="FILE",
@@ -150,9 +154,11 @@ def run(args: argparse.Namespace) -> int:
         signing_key=load_signing_key(args.signing_key) if args.signing_key else None,
         require_signing=args.require_signing,
         faults=fault_spec(args),
+        serial=args.serial,
+        tcp_port=args.tcp,
     )
-    if not config.api_port and not config.gcs_port:
-        raise InputError("--api-port 0 and --gcs-port 0: the vehicle needs at least one link")
+    if not config.api_port and not config.gcs_port and config.serial is None and config.tcp_port is None:
+        raise InputError("--api-port 0 and --gcs-port 0 without --serial or --tcp: the vehicle needs at least one link")
 
     def say(text: str) -> None:
         if not args.quiet:
@@ -165,8 +171,13 @@ def run(args: argparse.Namespace) -> int:
     def on_ready(server) -> None:
         links = []
         for link in server.links:
+            if link.stream:
+                links.append(link.describe())
+                continue
             local = link.sock.getsockname()
             links.append(f"{link.name} {local[0]}:{local[1]} -> {link.default_peer[0]}:{link.default_peer[1]}")
+        if server.tcp_local_port is not None:
+            links.append(f"tcp server {config.bind_address}:{server.tcp_local_port}")
         speed = "as fast as possible" if config.speed == 0 else f"{config.speed:g}x real time"
         lat, lon, alt = config.home
         signing = "off"

@@ -19,6 +19,7 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from offboard.client import link_budget
 from offboard.client.landing import TouchdownDetector
 from offboard.client.safety import SafetyLimits, SafetyMonitor, position_error
 from offboard.client.scheduling import SampleScheduler
@@ -151,6 +152,8 @@ class OffboardClient:
         self._fresh = None  # (State, wall time) of the newest sample not yet answered
         self._first_sample_t: float | None = None  # vehicle time of the first sample while streaming
         self._first_sample_count = 0
+        self._heard_ids: set[int] = set()  # message ids heard from the autopilot
+        self._link_note = ""  # what a narrow link allowed (link_budget)
         link.on_message = self._on_message
         link.on_burst_end = self._on_burst_end
         link.priority_ids = frozenset({MSG_ID_ODOMETRY})
@@ -209,8 +212,10 @@ class OffboardClient:
         next_heartbeat = 0.0
         while self.status.heartbeats == 0:
             if time.monotonic() > deadline:
+                problem = getattr(self.link, "problem", "")
                 raise _Abort(f"no heartbeat from {self._wanted_autopilot()} on {self.link.address} within "
-                             f"{self.options.connect_timeout:g} s{self._heard_autopilots()}")
+                             f"{self.options.connect_timeout:g} s{self._heard_autopilots()}"
+                             + (f" ({problem})" if problem else ""))
             self._check_stop()
             if time.monotonic() >= next_heartbeat:
                 self._send_heartbeat()
@@ -233,17 +238,61 @@ class OffboardClient:
                 f"--setpoint actuators: the vehicle {why}; it would ignore SET_ACTUATOR_CONTROL_TARGET "
                 f"(current PX4 does), so the flight is refused before arming. Use attitude or rates."
             )
-        interval_us = 1e6 / self.rate_hz
-        self.result.telemetry_asked_hz = self.rate_hz
+        line = getattr(self.link, "bytes_per_second", None)
+        if line is None:
+            await self._ask_telemetry(self.rate_hz)
+        else:
+            await self._ask_telemetry_within(line)
+        await self._read_vehicle_parameters()
+
+    async def _ask_telemetry(self, rate_hz: float, estimate_ids=(MSG_ID_ODOMETRY,)) -> bool:
+        """SET_MESSAGE_INTERVAL for the estimator stream (ODOMETRY, else LOCAL_POSITION_NED +
+        ATTITUDE_QUATERNION) and EXTENDED_SYS_STATE; True if ODOMETRY was accepted."""
+        interval_us = 1e6 / rate_hz
+        self.result.telemetry_asked_hz = rate_hz
         odometry = await self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, MSG_ID_ODOMETRY, interval_us,
                                        required=False)
-        if odometry != mavlink.MAV_RESULT_ACCEPTED:
+        accepted = odometry == mavlink.MAV_RESULT_ACCEPTED
+        if not accepted:
             self.link.priority_ids = frozenset({MSG_ID_ATTITUDE_QUATERNION})
             for msg_id in (MSG_ID_LOCAL_POSITION_NED, MSG_ID_ATTITUDE_QUATERNION):
                 await self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us, required=False)
         await self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, MSG_ID_EXTENDED_SYS_STATE,
                             1e6 / self.options.extended_state_rate_hz, required=False)
-        await self._read_vehicle_parameters()
+        return accepted
+
+    async def _ask_telemetry_within(self, line: float) -> None:
+        """On a line of known capacity (``line`` bytes per wall second): the estimator stream at
+        the rate that fits (``link_budget``), every stream the law does not read switched off.
+        Refused before arming if the line cannot carry ``MIN_TELEMETRY_HZ``."""
+        # the vehicle's speed (vehicle seconds per wall second) sets what a wall-time line carries
+        await self._wait_for(lambda: self.telemetry.clock.rate is not None, 1.5)
+        speed = self.telemetry.clock.rate or 1.0
+        estimate_ids = link_budget.ESTIMATE_IDS
+        rate = link_budget.estimate_rate_for_link(line, self.rate_hz, speed, estimate_ids)
+        if rate < link_budget.MIN_TELEMETRY_HZ:
+            raise _Abort(self._line_text(line, rate, speed) + f": below the {link_budget.MIN_TELEMETRY_HZ:g} Hz "
+                         "the control law needs; use a faster link or baud rate", action=None)
+        if not await self._ask_telemetry(rate):
+            estimate_ids = link_budget.FALLBACK_ESTIMATE_IDS
+            rate = link_budget.estimate_rate_for_link(line, self.rate_hz, speed, estimate_ids)
+            await self._ask_telemetry(max(rate, 1.0), estimate_ids)
+        for msg_id, hz in link_budget.STATUS_RATES_HZ.items():
+            if msg_id not in (mavlink.MAVLINK_MSG_ID_HEARTBEAT, MSG_ID_EXTENDED_SYS_STATE):
+                await self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz, required=False)
+        silenced = link_budget.streams_to_silence(self._heard_ids, estimate_ids)
+        for msg_id in silenced:
+            await self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, -1, attempts=2, required=False)
+        baud = getattr(self.link.address, "baud", None)
+        self._link_note = f"limited by the {baud}-baud link" if baud else "limited by the link"
+        self._notice(f"{self._line_text(line, rate, speed)}; switched off {len(silenced)} streams the law "
+                     f"does not read")
+
+    def _line_text(self, line: float, rate: float, speed: float) -> str:
+        baud = getattr(self.link.address, "baud", None)
+        what = f"the {baud}-baud link" if baud else f"the {line:.0f} B/s link"
+        at = "" if abs(speed - 1.0) < 0.05 else f" (the vehicle runs {speed:.1f}x real time)"
+        return f"{what} carries the estimate at {rate:.1f} Hz of the {self.rate_hz:g} Hz control rate{at}"
 
     async def _read_vehicle_parameters(self) -> None:
         """The attitude loop's gains (attitude mode leads its setpoints through them) and, on
@@ -401,7 +450,10 @@ class OffboardClient:
         if hz is None:
             return
         source = "ODOMETRY" if self.telemetry.using_odometry else "LOCAL_POSITION_NED + ATTITUDE_QUATERNION"
-        line = f"telemetry: {source} {hz:.0f} Hz of {self.rate_hz:.0f} asked"
+        asked = self.result.telemetry_asked_hz or self.rate_hz
+        line = f"telemetry: {source} {hz:.0f} Hz of {asked:.0f} asked"
+        if self._link_note:
+            line += f" ({self._link_note})"
         if hz < 0.95 * self.rate_hz:
             line += f"; the control law follows it at {hz:.0f} Hz"
         self._notice(line)
@@ -414,6 +466,7 @@ class OffboardClient:
             if kind == "HEARTBEAT":
                 status.update(msg)  # notes every autopilot heard; adopts the first if none was asked for
             return
+        self._heard_ids.add(msg.get_msgId())
         if kind == "COMMAND_ACK":
             future = self._acks.get(msg.command)
             if future is not None and not future.done() and msg.result != mavlink.MAV_RESULT_IN_PROGRESS:
@@ -669,7 +722,7 @@ class OffboardClient:
         r.capabilities = self.status.capabilities
         s = self.link.stats
         r.link_stats = {"received": s.messages_received, "sent": s.messages_sent, "malformed": s.malformed,
-                        "send_errors": s.send_errors}
+                        "send_errors": s.send_errors, "dropped_full": s.dropped_full, "reconnects": s.reconnects}
         if s.signing is not None:
             r.link_stats["signing"] = dataclasses.asdict(s.signing)
 

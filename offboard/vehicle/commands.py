@@ -16,7 +16,6 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.vehicle.autopilot import Result
 from offboard.vehicle.modes import decode_custom_mode, mode_name, nav_state_for
-from offboard.vehicle.telemetry import DEFAULT_RATES_HZ
 
 FORCE_DISARM_MAGIC = 21196
 FAILURE_UNITS = {0: "gyro", 1: "accel", 2: "mag", 3: "baro", 4: "gps"}  # MAV_CMD_INJECT_FAILURE param1
@@ -193,7 +192,7 @@ class CommandHandlers:
         if p2 < 0:  # -1: stop
             server.set_message_interval(message_id, None)
         elif p2 == 0:  # 0: the default rate
-            default = DEFAULT_RATES_HZ.get(message_id)
+            default = server.default_rates.get(message_id)
             server.set_message_interval(message_id, 1.0 / default if default else None)
         else:
             interval = max(p2 * 1e-6, server.vehicle.physics_dt)

@@ -25,6 +25,8 @@ class VehicleConfig:
     bind_address: str = "127.0.0.1"
     api_bind_port: int = 0  # local port of the API link (0: any free port)
     gcs_bind_port: int = 0
+    serial: str | None = None  # "DEVICE[:BAUD]": a serial port as a link (offboard.link.url)
+    tcp_port: int | None = None  # a TCP server on bind_address:tcp_port, a link per connection (0: any free port)
     control_rate_hz: float = 250.0
     physics_rate_hz: float = 1000.0
     system_id: int = 1
@@ -44,6 +46,12 @@ class VehicleConfig:
             port = getattr(self, name)
             if not (isinstance(port, int) and 0 <= port <= 65535):
                 raise InputError(f"{name.replace('_', '-')} {port!r}: must be a UDP port 0..65535")
+        if self.tcp_port is not None and not (isinstance(self.tcp_port, int) and 0 <= self.tcp_port <= 65535):
+            raise InputError(f"tcp {self.tcp_port!r}: must be a TCP port 0..65535")
+        if self.serial is not None:
+            from offboard.link.url import parse_serial_device
+
+            parse_serial_device(self.serial, f"--serial {self.serial}")
         if self.require_signing and self.signing_key is None:
             raise InputError("--require-signing needs --signing-key FILE")
         return self

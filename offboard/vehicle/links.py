@@ -15,6 +15,13 @@ With link faults (``offboard.faults``: loss, latency, jitter) every datagram sen
 every datagram received is lost or held back by the fault model, in vehicle time
 (``fault_lost_out``, ``fault_lost_in``, ``fault_delayed``, ``fault_queue_full`` in ``stats``).
 
+A serial port (``--serial``) or a TCP server (``--tcp``, a link per connection) adds stream
+links (``StreamLink``): one peer each, the other end; the bytes go through an
+``offboard.mavlink_stream.OutputQueue``, paced at a serial port's baud rate, and a frame that
+does not fit is dropped and counted (``stream_dropped``). Link faults apply to UDP links only
+(a stream cannot lose half a frame). A serial device that fails is reopened every second; a
+closed TCP connection is forgotten.
+
 Bad input -- garbage, truncated frames, bad CRCs, unknown message ids, messages the vehicle
 does not handle -- is dropped and counted in ``stats``; a handler that raises is counted and
 the next datagram is served as if nothing happened.
@@ -25,6 +32,7 @@ from __future__ import annotations
 import heapq
 import itertools
 import socket
+import time
 from collections import Counter
 from typing import Callable
 
@@ -33,9 +41,12 @@ from pymavlink.dialects.v20 import common as mavlink
 from offboard.errors import InputError
 from offboard.faults import FaultModel
 from offboard.mavlink_datagram import parse_datagram
+from offboard.mavlink_stream import OutputQueue, SerialPort, SocketStream, parse_stream
 from offboard.signing import Signing, refused_by_signing
 
 MAX_PEERS_PER_LINK = 16
+MAX_TCP_CONNECTIONS = 8
+SERIAL_REOPEN_PERIOD = 1.0  # wall seconds between attempts to reopen a failed serial device
 MAX_DELAYED = 20000  # datagrams held back by a latency fault (beyond: lost, counted)
 Address = tuple[str, int]
 Handler = Callable[["Link", Address, object], None]
@@ -43,6 +54,8 @@ Handler = Callable[["Link", Address, object], None]
 
 class Link:
     """One UDP socket with its default peer and the peers that have spoken to it."""
+
+    stream = False
 
     def __init__(self, name: str, sock: socket.socket, default_peer: Address, link_id: int = 0):
         self.name = name
@@ -58,6 +71,63 @@ class Link:
     @property
     def local_port(self) -> int:
         return self.sock.getsockname()[1]
+
+
+class StreamLink:
+    """A serial port or one TCP connection: a byte stream with one peer, the other end."""
+
+    stream = True
+
+    def __init__(self, name: str, channel, peer, link_id: int, bytes_per_second: float | None = None,
+                 reopen: Callable[[], object] | None = None):
+        self.name = name
+        self.channel = channel  # SerialPort or SocketStream; None while a serial device is being reopened
+        self.default_peer = peer
+        self.peers: list = [peer]
+        self.link_id = link_id
+        self.queue = OutputQueue.for_rate(bytes_per_second)
+        self.bytes_per_second = bytes_per_second
+        self.reopen = reopen  # serial: opens the device again after a failure
+        self.failed_at: float | None = None
+        self.sock = None
+
+    def add_peer(self, address) -> None:
+        pass  # a stream has one peer
+
+    def fileno(self) -> int | None:
+        return None if self.channel is None else self.channel.fileno()
+
+    @property
+    def local_port(self) -> int:
+        return 0
+
+    def describe(self) -> str:
+        if isinstance(self.channel, SocketStream):
+            return f"{self.name} tcp {self.default_peer[0]}:{self.default_peer[1]}"
+        rate = f" at {self.bytes_per_second * 10:.0f} baud" if self.bytes_per_second else ""
+        return f"{self.name} {self.default_peer}{rate}"
+
+
+def open_serial_link(name: str, device: str, baud: int, link_id: int) -> StreamLink:
+    """A serial port as a link, paced at ``baud`` (8N1); InputError if it cannot be opened."""
+    from offboard.link.url import UART_BITS_PER_BYTE
+
+    return StreamLink(name, SerialPort(device, baud), device, link_id, baud / UART_BITS_PER_BYTE,
+                      reopen=lambda: SerialPort(device, baud))
+
+
+def open_tcp_listener(bind_address: str, port: int) -> socket.socket:
+    """The TCP server socket of ``--tcp PORT``; InputError if the port is taken."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind((bind_address, port))
+        sock.listen(MAX_TCP_CONNECTIONS)
+    except OSError as error:
+        sock.close()
+        raise InputError(f"tcp link: cannot listen on {bind_address}:{port}: {error.strerror}") from None
+    sock.setblocking(False)
+    return sock
 
 
 def open_link(name: str, bind_address: str, bind_port: int, default_peer: Address, link_id: int = 0) -> Link:
@@ -92,7 +162,9 @@ class Transport:
         self.clock = clock  # vehicle time, for the latency of link faults
         self._delayed: list = []  # heap of (due, order, inbound?, link, peer, data)
         self._order = itertools.count()
-        self.links: list[Link] = []
+        self.links: list = []  # Link (UDP) and StreamLink
+        self.tcp_listener: socket.socket | None = None
+        self.tcp_link_id = 3
         self.dispatch: dict[str, Handler] = {}
         self.last_handler_error = ""
         self._parsers: dict[tuple, mavlink.MAVLink] = {}
@@ -102,11 +174,32 @@ class Transport:
 
     def close(self) -> None:
         for link in self.links:
+            if link.stream:
+                if link.channel is not None:
+                    link.channel.close()
+                continue
             try:
                 link.sock.close()
             except OSError:
                 pass
         self.links = []
+        if self.tcp_listener is not None:
+            self.tcp_listener.close()
+            self.tcp_listener = None
+
+    def fds(self) -> list[int]:
+        """The descriptors to wait on for input."""
+        out = [] if self.tcp_listener is None else [self.tcp_listener.fileno()]
+        for link in self.links:
+            fd = link.fileno() if link.stream else link.sock.fileno()
+            if fd is not None:
+                out.append(fd)
+        return out
+
+    @property
+    def paced(self) -> list:
+        """The stream links whose rate is known (serial ports)."""
+        return [link for link in self.links if link.stream and link.bytes_per_second]
 
     # ---- sending
     def _for_link(self, link: Link, data: bytes) -> bytes:
@@ -123,13 +216,75 @@ class Transport:
     def reply(self, link: Link, peer: Address, data: bytes) -> None:
         self._send(link, peer, self._for_link(link, data))
 
-    def _send(self, link: Link, peer: Address, frame: bytes) -> None:
+    def _send(self, link, peer: Address, frame: bytes) -> None:
+        if link.stream:
+            if link.channel is None:
+                return
+            if not link.queue.offer(frame):
+                self.stats["stream_dropped"] += 1
+                return
+            self._flush(link)
+            return
         if self.faults is not None and self._faulted(False, link, peer, frame):
             return
         try:
             link.sock.sendto(frame, peer)
         except OSError:
             self.stats["send_errors"] += 1
+
+    def _flush(self, link: StreamLink) -> None:
+        try:
+            link.queue.flush(link.channel.write, time.perf_counter())
+        except OSError:
+            self.stats["send_errors"] += 1
+            self._lost(link)
+
+    def flush_streams(self) -> None:
+        """Write what the stream links' queues may write now."""
+        for link in self.links:
+            if link.stream and link.queue.pending and link.channel is not None:
+                self._flush(link)
+
+    def _lost(self, link: StreamLink) -> None:
+        self.stats[f"{link.name}_lost"] += 1
+        if link.channel is not None:
+            link.channel.close()
+            link.channel = None
+        link.queue.clear()
+        self._parsers.pop((link.name, link.default_peer), None)
+        if link.reopen is None:  # a TCP connection: gone for good
+            if link in self.links:
+                self.links.remove(link)
+        else:
+            link.failed_at = time.monotonic()
+
+    def _reopen_failed(self) -> None:
+        now = time.monotonic()
+        for link in self.links:
+            if link.stream and link.channel is None and link.reopen is not None \
+                    and now - link.failed_at >= SERIAL_REOPEN_PERIOD:
+                link.failed_at = now
+                try:
+                    link.channel = link.reopen()
+                    self.stats[f"{link.name}_reopened"] += 1
+                except InputError:
+                    pass
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                sock, peer = self.tcp_listener.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                self.stats["receive_errors"] += 1
+                return
+            if sum(1 for link in self.links if link.name == "tcp") >= MAX_TCP_CONNECTIONS:
+                sock.close()
+                self.stats["tcp_refused"] += 1
+                continue
+            self.links.append(StreamLink("tcp", SocketStream(sock), peer, self.tcp_link_id))
+            self.stats["tcp_connections"] += 1
 
     # ---- link faults
     def _faulted(self, inbound: bool, link: Link, peer: Address, data: bytes) -> bool:
@@ -156,7 +311,7 @@ class Transport:
         now = self.clock()
         while delayed and delayed[0][0] <= now:
             _, _, inbound, link, peer, data = heapq.heappop(delayed)
-            if link not in self.links:
+            if link not in self.links or link.stream:
                 continue  # closed meanwhile
             if inbound:
                 self._receive_now(link, peer, data)
@@ -170,7 +325,12 @@ class Transport:
     def poll(self) -> int:
         """Handle every datagram waiting on the links; returns how many."""
         count = 0
+        if self.tcp_listener is not None:
+            self._accept()
         for link in list(self.links):
+            if link.stream:
+                count += self._poll_stream(link)
+                continue
             while True:
                 try:
                     data, peer = link.sock.recvfrom(65535)
@@ -183,6 +343,31 @@ class Transport:
                 self.receive(link, peer, data)
         self.release_delayed()
         return count
+
+    def _poll_stream(self, link: StreamLink) -> int:
+        if link.channel is None:
+            self._reopen_failed()
+            return 0
+        try:
+            data = link.channel.read()
+        except OSError:
+            self._lost(link)
+            return 0
+        if data:
+            self.receive_stream(link, data)
+        if link.queue.pending and link.channel is not None:
+            self._flush(link)
+        return 1 if data else 0
+
+    def receive_stream(self, link: StreamLink, data: bytes) -> None:
+        """Bytes read from a stream link: parse (a frame cut by the read waits for the rest) and
+        dispatch every message completed by them."""
+        stats = self.stats
+        stats["datagrams"] += 1
+        messages, raised = parse_stream(self._parser(link, link.default_peer), data)
+        if raised:
+            stats["bad_data"] += 1
+        self._dispatch(link, link.default_peer, messages)
 
     def _parser(self, link: Link, peer: Address) -> mavlink.MAVLink:
         key = (link.name, peer)
@@ -213,6 +398,10 @@ class Transport:
             stats["bad_data"] += 1
         if truncated:  # dropped: a frame never spans datagrams
             stats["truncated"] += 1
+        self._dispatch(link, peer, messages)
+
+    def _dispatch(self, link, peer, messages: list) -> None:
+        stats = self.stats
         for message in messages:
             kind = message.get_type()
             if kind == "BAD_DATA":

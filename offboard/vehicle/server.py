@@ -54,12 +54,12 @@ from offboard.signing import Signing, unsigned_frame
 from offboard.vehicle.autopilot import Event
 from offboard.vehicle.commands import CommandHandlers
 from offboard.vehicle.config import DEFAULT_HOME, VehicleConfig
-from offboard.vehicle.links import Address, Link, Transport, open_link
+from offboard.vehicle.links import Address, Link, Transport, open_link, open_serial_link, open_tcp_listener
 from offboard.vehicle.param_protocol import ParameterProtocol
 from offboard.vehicle.setpoint_decoding import SetpointHandlers
 from offboard.vehicle.simulation import SimulatedVehicle
 from offboard.vehicle.telemetry import DEFAULT_RATES_HZ, TelemetryBuilder
-from offboard.vehicle.telemetry_schedule import TelemetrySchedule
+from offboard.vehicle.telemetry_schedule import TelemetrySchedule, fit_rates
 
 _REFUSAL_COUNTERS = frozenset({
     "bad_data", "truncated", "unknown_message", "wrong_target", "invalid_setpoint",
@@ -90,7 +90,7 @@ class VehicleServer:
         self.mav = mavlink.MAVLink(None, srcSystem=self.system_id, srcComponent=self.component_id)
         self.mav.robust_parsing = True
         self.telemetry = TelemetryBuilder(self)
-        self.schedule = TelemetrySchedule(DEFAULT_RATES_HZ, self.vehicle.control_dt)
+        self.default_rates = dict(DEFAULT_RATES_HZ)
         self.stats: Counter[str] = Counter()
         self.on_event = on_event
         self.signing: Signing | None = None
@@ -104,6 +104,11 @@ class VehicleServer:
                                    self.faults, clock=lambda: self.vehicle.t)
         self._telemetry_credit: dict[int, float] = {}
         self._open_links()
+        paced = [link.bytes_per_second for link in self.transport.paced]
+        if paced:
+            # like PX4 on a UART (MAV_x_RATE 0): the default streams take half of the slowest line
+            self.default_rates = fit_rates(DEFAULT_RATES_HZ, 0.5 * min(paced))
+        self.schedule = TelemetrySchedule(self.default_rates, self.vehicle.control_dt)
         self.commands = CommandHandlers(self)
         self.parameter_protocol = ParameterProtocol(self)
         self.setpoints = SetpointHandlers(self)
@@ -128,6 +133,17 @@ class VehicleServer:
             except InputError:
                 self.close()
                 raise
+        try:
+            if c.serial is not None:
+                from offboard.link.url import parse_serial_device
+
+                device = parse_serial_device(c.serial, f"--serial {c.serial}")
+                self.transport.links.append(open_serial_link("serial", device.device, device.baud, 2))
+            if c.tcp_port is not None:
+                self.transport.tcp_listener = open_tcp_listener(c.bind_address, c.tcp_port)
+        except InputError:
+            self.close()
+            raise
 
     @property
     def links(self) -> list[Link]:
@@ -137,6 +153,11 @@ class VehicleServer:
     def api_local_port(self) -> int | None:
         link = self.transport.link("api")
         return link.local_port if link else None
+
+    @property
+    def tcp_local_port(self) -> int | None:
+        listener = self.transport.tcp_listener
+        return None if listener is None else listener.getsockname()[1]
 
     @property
     def gcs_local_port(self) -> int | None:
@@ -203,7 +224,6 @@ class VehicleServer:
         control_dt = self.vehicle.control_dt
         wall_start = time.monotonic()
         vehicle_start = self.vehicle.t
-        sockets = [link.sock for link in self.links]
         poll_every = 1 if speed > 0 else 4
         ticks = 0
         while not stop.is_set() and self.vehicle.t < until:
@@ -211,6 +231,7 @@ class VehicleServer:
                 due_wall = wall_start + (self.vehicle.t + control_dt - vehicle_start) / speed
                 now = time.monotonic()
                 if due_wall > now:
+                    sockets = self.transport.fds()
                     if sockets:
                         readable, _, _ = select.select(sockets, [], [], min(due_wall - now, 0.05))
                         if readable:
@@ -254,6 +275,7 @@ class VehicleServer:
                 self._send_due()
             self._drain_events()
             self.transport.release_delayed()
+            self.transport.flush_streams()
 
     def _drain_events(self) -> None:
         events = self.autopilot.events

@@ -9,13 +9,31 @@ from __future__ import annotations
 
 import math
 
+from pymavlink.dialects.v20 import common as mavlink
+
+from offboard.mavlink_stream import frame_bytes
+
+FIXED_RATE_IDS = frozenset({mavlink.MAVLINK_MSG_ID_HEARTBEAT})  # never slowed down to fit a link
+
+
+def fit_rates(rates_hz: dict[int, float], bytes_per_second: float) -> dict[int, float]:
+    """``rates_hz`` scaled by one factor (never up) so that the streams take at most
+    ``bytes_per_second`` at their full frame sizes, the heartbeat kept at its rate."""
+    fixed = sum(hz * frame_bytes(mid) for mid, hz in rates_hz.items() if mid in FIXED_RATE_IDS)
+    scaled = sum(hz * frame_bytes(mid) for mid, hz in rates_hz.items() if mid not in FIXED_RATE_IDS)
+    if scaled <= 0:
+        return dict(rates_hz)
+    factor = min(1.0, max(0.0, bytes_per_second - fixed) / scaled)
+    return {mid: hz if mid in FIXED_RATE_IDS else hz * factor for mid, hz in rates_hz.items()}
+
 
 class TelemetrySchedule:
     """Message id -> interval [s] (None: not streamed), and which ones are due at a time."""
 
     def __init__(self, rates_hz: dict[int, float], control_dt: float) -> None:
         self.control_dt = control_dt
-        self.intervals: dict[int, float | None] = {mid: 1.0 / hz for mid, hz in rates_hz.items()}
+        self.intervals: dict[int, float | None] = {mid: 1.0 / hz if hz > 0 else None
+                                                      for mid, hz in rates_hz.items()}
         self._next_due: dict[int, float] = {mid: 0.0 for mid in self.intervals}
         self._earliest_due = 0.0
         self.fine_steps = False  # some stream is faster than the control rate
