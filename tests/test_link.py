@@ -27,7 +27,7 @@ def test_urls_parse():
 @pytest.mark.parametrize(
     "url, fragment",
     [
-        ("tcp://127.0.0.1:5760", "unsupported scheme"),
+        ("ftp://127.0.0.1:5760", "unsupported scheme"),
         ("127.0.0.1:14540", "expected udpin"),
         ("udpin://127.0.0.1", "expected HOST:PORT"),
         ("udpin://127.0.0.1:port", "not a number"),

@@ -1,0 +1,138 @@
+"""`quad-offboard fly` against `quad-offboard vehicle` over a serial line and over TCP, without
+hardware: two pseudo-terminals joined by a relay (``offboard.link.null_modem``), paced at
+57600 baud for a telemetry radio, and a TCP connection on loopback."""
+
+from __future__ import annotations
+
+import json
+import re
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+
+from offboard.cli import main
+from offboard.link.null_modem import NullModem
+
+CLI = [sys.executable, "-m", "offboard.cli"]
+pytestmark = pytest.mark.timeout(180)
+SHORT_MISSION = """\
+description: take off to 1 m, hover 1 s, land
+vehicle: x500
+controller: backstepping
+setpoint: attitude
+control_rate_hz: 250
+takeoff_altitude: 1.0
+segments:
+  - {type: hover, duration: 1.0}
+land: {speed: 0.5}
+"""
+
+
+def _mission(tmp_path: Path) -> Path:
+    path = tmp_path / "short.yaml"
+    path.write_text(SHORT_MISSION)
+    return path
+
+
+class _Vehicle:
+    """``quad-offboard vehicle`` with only the given links, ready once it printed its links."""
+
+    def __init__(self, tmp_path: Path, *link_args: str, speed: float = 4.0):
+        self.log_path = tmp_path / "vehicle.out"
+        self._log = open(self.log_path, "w")
+        self.process = subprocess.Popen(
+            [*CLI, "vehicle", *link_args, "--api-port", "0", "--gcs-port", "0", "--speed", f"{speed:g}"],
+            stdout=self._log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        deadline = time.monotonic() + 60
+        while "mock vehicle" not in self.log_path.read_text():
+            assert self.process.poll() is None, self.log_path.read_text()
+            assert time.monotonic() < deadline, "the vehicle did not start"
+            time.sleep(0.05)
+
+    def stop(self) -> str:
+        self.process.terminate()
+        self.process.wait(10)
+        self._log.close()
+        return self.log_path.read_text()
+
+
+def _fly(tmp_path: Path, url: str) -> tuple[subprocess.CompletedProcess, dict]:
+    log_dir = tmp_path / "logs"
+    result = subprocess.run([*CLI, "fly", str(_mission(tmp_path)), "--connect", url, "--log-dir", str(log_dir)],
+                            capture_output=True, text=True, timeout=150, stdin=subprocess.DEVNULL)
+    summary = json.loads((log_dir / "summary.json").read_text())
+    return result, summary
+
+
+def _tlog_types(log_dir: Path) -> set[str]:
+    log = mavutil.mavlink_connection(str(log_dir / "flight.tlog"))
+    kinds = set()
+    while (msg := log.recv_match()) is not None:
+        kinds.add(msg.get_type())
+    return kinds
+
+
+def test_fly_over_a_pseudo_terminal_pair(tmp_path):
+    with NullModem() as modem:
+        vehicle = _Vehicle(tmp_path, "--serial", f"{modem.ends[1]}:921600")
+        try:
+            result, summary = _fly(tmp_path, f"serial://{modem.ends[0]}")
+        finally:
+            out = vehicle.stop()
+    assert result.returncode == 0, result.stderr[-2000:] + out
+    assert summary["meta"]["connect"] == f"serial://{modem.ends[0]}:921600"
+    assert "921600-baud link carries the estimate" in result.stderr
+    assert summary["meta"]["link"]["dropped_full"] == 0
+    assert {"ODOMETRY", "HEARTBEAT", "SET_ATTITUDE_TARGET", "COMMAND_ACK"} <= _tlog_types(tmp_path / "logs")
+
+
+def test_fly_over_a_57600_baud_line_asks_for_what_fits(tmp_path):
+    """A telemetry radio's rate (in real time: at --speed 4 the line would be a quarter of it)."""
+    with NullModem(baud=57600) as modem:
+        vehicle = _Vehicle(tmp_path, "--serial", f"{modem.ends[1]}:57600", speed=1.0)
+        try:
+            result, summary = _fly(tmp_path, f"serial://{modem.ends[0]}:57600")
+        finally:
+            out = vehicle.stop()
+        carried = modem.carried
+    assert result.returncode == 0, result.stderr[-2000:] + out
+    said = re.search(r"57600-baud link carries the estimate at ([0-9.]+) Hz of the 250 Hz", result.stderr)
+    assert said, result.stderr[-2000:]
+    asked = float(said.group(1))
+    assert 10.0 <= asked <= 20.0
+    meta = summary["meta"]
+    assert meta["telemetry_asked_hz"] == pytest.approx(asked, abs=0.05)
+    assert meta["telemetry_hz"] >= 0.8 * asked
+    assert f"telemetry {meta['telemetry_hz']:.0f} Hz of {asked:.0f} asked" in result.stderr
+    # the relay carried no more than the line allows over the flight
+    wall = summary["meta"]["flight_time"] + 5.0
+    assert carried[1] / wall < 5760
+
+
+def test_fly_over_tcp(tmp_path):
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    vehicle = _Vehicle(tmp_path, "--tcp", str(port))
+    try:
+        result, summary = _fly(tmp_path, f"tcp://127.0.0.1:{port}")
+    finally:
+        out = vehicle.stop()
+    assert result.returncode == 0, result.stderr[-2000:] + out
+    assert summary["meta"]["telemetry_hz"] > 100  # a TCP link is not paced: the law gets its rate
+    assert "ODOMETRY" in _tlog_types(tmp_path / "logs")
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["--serial", "ttyUSB0"], "neither a path"),
+    (["--serial", "/dev/nonexistent-tty:57600"], "cannot open at 57600 baud"),
+    (["--tcp", "70000"], "0..65535"),
+])
+def test_vehicle_link_arguments_are_checked(args, fragment, capsys):
+    assert main(["vehicle", *args, "--api-port", "0", "--gcs-port", "0", "--quiet"]) == 2
+    assert fragment in capsys.readouterr().err
