@@ -2,7 +2,8 @@
 
 Without ``--connect`` it starts the mock vehicle (``python -m offboard.cli vehicle``) on
 loopback with free ports and flies it over real UDP MAVLink; the vehicle is stopped on every
-exit path. ``--connect udpin://0.0.0.0:14540`` flies PX4 SITL or a real autopilot.
+exit path. ``--connect udpin://0.0.0.0:14540`` flies PX4 SITL or a real autopilot, also over TCP
+(``tcp://``, ``tcpin://``) or a serial port (``serial://DEVICE[:BAUD]``).
 
 Exit 0: mission done, landed, disarmed. 1: aborted (reason printed; the vehicle was handed to
 hold or land). 2: bad input (mission, arguments, URL), before anything is armed.
@@ -33,7 +34,8 @@ def register(subparsers) -> None:
     )
     parser.add_argument("mission", help="bundled mission name (hover, step, circle, figure8, waypoints) or a file")
     parser.add_argument("--connect", metavar="URL",
-                        help="udpin://HOST:PORT or udpout://HOST:PORT of a PX4 vehicle; default: start the mock")
+                        help="udpin://HOST:PORT, udpout://HOST:PORT, tcp://HOST:PORT, tcpin://HOST:PORT or "
+                             "serial://DEVICE[:BAUD] (921600 by default) of a PX4 vehicle; default: start the mock")
     parser.add_argument("--sysid", type=int, metavar="N",
                         help="MAVLink system id of the autopilot to fly (default: the first autopilot heard)")
     parser.add_argument("--connect-timeout", type=float, metavar="SECONDS",
