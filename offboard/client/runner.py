@@ -271,8 +271,9 @@ class OffboardClient:
         estimate_ids = link_budget.ESTIMATE_IDS
         rate = link_budget.estimate_rate_for_link(line, self.rate_hz, speed, estimate_ids)
         if rate < link_budget.MIN_TELEMETRY_HZ:
-            raise _Abort(self._line_text(line, rate, speed) + f": below the {link_budget.MIN_TELEMETRY_HZ:g} Hz "
-                         "the control law needs; use a faster link or baud rate", action=None)
+            raise InputError(f"--connect {self.link.address}: {self._line_text(line, rate, speed)}, below the "
+                             f"{link_budget.MIN_TELEMETRY_HZ:g} Hz the control law needs; the flight is refused "
+                             f"before arming (use a faster line or baud rate)")
         if not await self._ask_telemetry(rate):
             estimate_ids = link_budget.FALLBACK_ESTIMATE_IDS
             rate = link_budget.estimate_rate_for_link(line, self.rate_hz, speed, estimate_ids)

@@ -305,8 +305,11 @@ class VehicleServer:
         """The link counters in one line (for the vehicle's log)."""
         s = self.stats
         refused = ", ".join(f"{key} {s[key]}" for key in sorted(s) if key in _REFUSAL_COUNTERS and s[key])
+        streams = ""
+        if self.config.serial is not None or self.config.tcp_port is not None:
+            streams = f"; dropped on a full serial/TCP line: {s['stream_dropped']}"
         return (f"{s['datagrams']} datagrams, {s['messages']} messages handled, {s['sent']} sent; "
-                f"refused: {refused or 'none'}; {self.signing_summary()}")
+                f"refused: {refused or 'none'}{streams}; {self.signing_summary()}")
 
     def _send_due(self) -> None:
         factor = 1.0 if self.faults is None else self.faults.telemetry_factor(self.vehicle.t)
