@@ -11,7 +11,9 @@ from offboard.cli import main
     "argv, fragment",
     [
         (["no_such_mission"], "no_such_mission"),
-        (["hover", "--connect", "tcp://127.0.0.1:5760"], "unsupported scheme"),
+        (["hover", "--connect", "ftp://127.0.0.1:5760"], "unsupported scheme"),
+        (["hover", "--connect", "serial://ttyUSB0:57600"], "neither a path"),
+        (["hover", "--connect", "serial:///dev/ttyUSB0:5"], "baud rate 5 out of range"),
         (["hover", "--connect", "udpin://127.0.0.1:notaport"], "not a number"),
         (["hover", "--controller", "pd"], "unknown controller 'pd'"),
         (["hover", "--vehicle", "no_such_vehicle"], "no_such_vehicle"),
@@ -25,6 +27,12 @@ def test_bad_input_exits_2_before_anything(tmp_path, capsys, argv, fragment):
     assert main(["fly", *argv, "--log-dir", str(log_dir)]) == 2
     assert fragment in capsys.readouterr().err
     assert not log_dir.exists()
+
+
+def test_missing_serial_device_exits_2(tmp_path, capsys):
+    device = tmp_path / "ttyNONE"
+    assert main(["fly", "hover", "--connect", f"serial://{device}:57600", "--log-dir", str(tmp_path / "logs")]) == 2
+    assert f"serial device {device}: cannot open at 57600 baud" in capsys.readouterr().err
 
 
 def test_bad_mission_file_exits_2(tmp_path, capsys):
