@@ -109,6 +109,18 @@ def test_fly_over_a_57600_baud_line_asks_for_what_fits(tmp_path):
     assert meta["telemetry_asked_hz"] == pytest.approx(asked, abs=0.05)
     assert meta["telemetry_hz"] >= 0.8 * asked
     assert f"telemetry {meta['telemetry_hz']:.0f} Hz of {asked:.0f} asked" in result.stderr
+    # in the air the line carries what the law reads: the vehicle's other streams are switched off
+    kept = {"HEARTBEAT", "SYS_STATUS", "EXTENDED_SYS_STATE", "ODOMETRY", "COMMAND_ACK", "PARAM_VALUE",
+            "AUTOPILOT_VERSION", "STATUSTEXT"}
+    log = mavutil.mavlink_connection(str(tmp_path / "logs" / "flight.tlog"))
+    frames = []
+    while (msg := log.recv_match()) is not None:
+        if msg.get_srcSystem() == 1:
+            frames.append((msg._timestamp, msg.get_type(), len(msg.get_msgbuf())))
+    middle = 0.5 * (frames[0][0] + frames[-1][0])
+    late = [(kind, size) for stamp, kind, size in frames if stamp >= middle]
+    unread = sum(size for kind, size in late if kind not in kept)
+    assert unread <= 0.05 * sum(size for _, size in late), sorted({kind for kind, _ in late} - kept)
     # the relay carried no more than the line allows over the flight
     wall = summary["meta"]["flight_time"] + 5.0
     assert carried[1] / wall < 5760

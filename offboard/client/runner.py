@@ -154,6 +154,8 @@ class OffboardClient:
         self._first_sample_count = 0
         self._heard_ids: set[int] = set()  # message ids heard from the autopilot
         self._link_note = ""  # what a narrow link allowed (link_budget)
+        self._silenced: set[int] = set()  # streams switched off on a narrow link
+        self._estimate_ids = link_budget.ESTIMATE_IDS
         link.on_message = self._on_message
         link.on_burst_end = self._on_burst_end
         link.priority_ids = frozenset({MSG_ID_ODOMETRY})
@@ -281,13 +283,22 @@ class OffboardClient:
         for msg_id, hz in link_budget.STATUS_RATES_HZ.items():
             if msg_id not in (mavlink.MAVLINK_MSG_ID_HEARTBEAT, MSG_ID_EXTENDED_SYS_STATE):
                 await self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz, required=False)
-        silenced = link_budget.streams_to_silence(self._heard_ids, estimate_ids)
-        for msg_id in silenced:
-            await self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, -1, attempts=2, required=False)
+        self._estimate_ids = estimate_ids
+        silenced = await self._silence_unread_streams()
         baud = getattr(self.link.address, "baud", None)
         self._link_note = f"limited by the {baud}-baud link" if baud else "limited by the link"
-        self._notice(f"{self._line_text(line, rate, speed)}; switched off {len(silenced)} streams the law "
+        self._notice(f"{self._line_text(line, rate, speed)}; switched off {silenced} streams the law "
                      f"does not read")
+
+    async def _silence_unread_streams(self) -> int:
+        """SET_MESSAGE_INTERVAL -1 for each stream heard that the law does not read and that was
+        not switched off yet (slow streams are heard late); how many."""
+        fresh = [mid for mid in link_budget.streams_to_silence(self._heard_ids, self._estimate_ids)
+                 if mid not in self._silenced]
+        for msg_id in fresh:
+            self._silenced.add(msg_id)
+            await self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, -1, attempts=2, required=False)
+        return len(fresh)
 
     def _line_text(self, line: float, rate: float, speed: float) -> str:
         baud = getattr(self.link.address, "baud", None)
@@ -375,6 +386,10 @@ class OffboardClient:
         return ""
 
     async def _stream_and_switch(self) -> None:
+        if self._link_note:
+            more = await self._silence_unread_streams()  # the slow ones, heard during the preflight
+            if more:
+                self._notice(f"switched off {more} more streams heard since")
         self._set_phase(Phase.STREAMING)
         self._start_yaw = self.telemetry.latest.yaw
         self.scheduler.reset()
