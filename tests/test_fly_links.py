@@ -62,6 +62,7 @@ class _Vehicle:
 
 
 def _fly(tmp_path: Path, url: str) -> tuple[subprocess.CompletedProcess, dict]:
+    tmp_path.mkdir(parents=True, exist_ok=True)
     log_dir = tmp_path / "logs"
     result = subprocess.run([*CLI, "fly", str(_mission(tmp_path)), "--connect", url, "--log-dir", str(log_dir)],
                             capture_output=True, text=True, timeout=150, stdin=subprocess.DEVNULL)
@@ -77,18 +78,27 @@ def _tlog_types(log_dir: Path) -> set[str]:
     return kinds
 
 
-def test_fly_over_a_pseudo_terminal_pair(tmp_path):
+def test_fly_over_a_pseudo_terminal_pair_then_over_tcp(tmp_path):
+    """One vehicle serving a serial line and TCP; a flight over each, one after the other."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
     with NullModem() as modem:
-        vehicle = _Vehicle(tmp_path, "--serial", f"{modem.ends[1]}:921600")
+        vehicle = _Vehicle(tmp_path, "--serial", f"{modem.ends[1]}:921600", "--tcp", str(port))
         try:
-            result, summary = _fly(tmp_path, f"serial://{modem.ends[0]}")
+            serial_run, serial_summary = _fly(tmp_path / "serial", f"serial://{modem.ends[0]}")
+            tcp_run, tcp_summary = _fly(tmp_path / "tcp", f"tcp://127.0.0.1:{port}")
         finally:
             out = vehicle.stop()
-    assert result.returncode == 0, result.stderr[-2000:] + out
-    assert summary["meta"]["connect"] == f"serial://{modem.ends[0]}:921600"
-    assert "921600-baud link carries the estimate" in result.stderr
-    assert summary["meta"]["link"]["dropped_full"] == 0
-    assert {"ODOMETRY", "HEARTBEAT", "SET_ATTITUDE_TARGET", "COMMAND_ACK"} <= _tlog_types(tmp_path / "logs")
+    assert serial_run.returncode == 0, serial_run.stderr[-2000:] + out
+    assert serial_summary["meta"]["connect"] == f"serial://{modem.ends[0]}:921600"
+    assert "921600-baud link carries the estimate" in serial_run.stderr
+    assert serial_summary["meta"]["link"]["dropped_full"] == 0
+    assert {"ODOMETRY", "HEARTBEAT", "SET_ATTITUDE_TARGET", "COMMAND_ACK"} <= _tlog_types(tmp_path / "serial" / "logs")
+    assert tcp_run.returncode == 0, tcp_run.stderr[-2000:] + out
+    assert tcp_summary["meta"]["telemetry_hz"] > 100  # a TCP link is not paced: the law gets its rate
+    assert "link carries" not in tcp_run.stderr
+    assert "ODOMETRY" in _tlog_types(tmp_path / "tcp" / "logs")
 
 
 def test_fly_over_a_57600_baud_line_asks_for_what_fits(tmp_path):
@@ -124,20 +134,6 @@ def test_fly_over_a_57600_baud_line_asks_for_what_fits(tmp_path):
     # the relay carried no more than the line allows over the flight
     wall = summary["meta"]["flight_time"] + 5.0
     assert carried[1] / wall < 5760
-
-
-def test_fly_over_tcp(tmp_path):
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
-    vehicle = _Vehicle(tmp_path, "--tcp", str(port))
-    try:
-        result, summary = _fly(tmp_path, f"tcp://127.0.0.1:{port}")
-    finally:
-        out = vehicle.stop()
-    assert result.returncode == 0, result.stderr[-2000:] + out
-    assert summary["meta"]["telemetry_hz"] > 100  # a TCP link is not paced: the law gets its rate
-    assert "ODOMETRY" in _tlog_types(tmp_path / "logs")
 
 
 @pytest.mark.parametrize("args, fragment", [

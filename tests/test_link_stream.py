@@ -251,3 +251,29 @@ async def test_serial_link_never_blocks_and_drops_setpoints_on_a_full_line():
         finally:
             link.close()
             other.close()
+
+
+def test_mock_vehicle_serves_each_tcp_connection_and_forgets_closed_ones():
+    from offboard.vehicle.server import VehicleConfig, VehicleServer
+
+    config = VehicleConfig(api_port=0, gcs_port=0, tcp_port=0, speed=1.0)
+    with VehicleServer(config) as server:
+        clients = [socket.create_connection(("127.0.0.1", server.tcp_local_port), timeout=3) for _ in range(2)]
+        try:
+            for sock in clients:  # each connection gets the telemetry
+                parser = mavlink.MAVLink(None)
+                parser.robust_parsing = True
+                kinds = set()
+                deadline = time.monotonic() + 5
+                while "HEARTBEAT" not in kinds and time.monotonic() < deadline:
+                    kinds |= {m.get_type() for m in parser.parse_buffer(sock.recv(65536)) or []}
+                assert "HEARTBEAT" in kinds
+            clients[0].close()
+            deadline = time.monotonic() + 3
+            while server.stats["tcp_lost"] < 1 and time.monotonic() < deadline:
+                time.sleep(0.02)
+            assert server.stats["tcp_connections"] == 2 and server.stats["tcp_lost"] == 1
+            assert [link.name for link in server.links] == ["tcp"]
+        finally:
+            for sock in clients:
+                sock.close()
