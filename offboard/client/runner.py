@@ -247,7 +247,7 @@ class OffboardClient:
             await self._ask_telemetry_within(line)
         await self._read_vehicle_parameters()
 
-    async def _ask_telemetry(self, rate_hz: float, estimate_ids=(MSG_ID_ODOMETRY,)) -> bool:
+    async def _ask_telemetry(self, rate_hz: float) -> bool:
         """SET_MESSAGE_INTERVAL for the estimator stream (ODOMETRY, else LOCAL_POSITION_NED +
         ATTITUDE_QUATERNION) and EXTENDED_SYS_STATE; True if ODOMETRY was accepted."""
         interval_us = 1e6 / rate_hz
@@ -276,10 +276,12 @@ class OffboardClient:
             raise InputError(f"--connect {self.link.address}: {self._line_text(line, rate, speed)}, below the "
                              f"{link_budget.MIN_TELEMETRY_HZ:g} Hz the control law needs; the flight is refused "
                              f"before arming (use a faster line or baud rate)")
-        if not await self._ask_telemetry(rate):
+        if not await self._ask_telemetry(rate):  # no ODOMETRY: two messages per sample share the line
             estimate_ids = link_budget.FALLBACK_ESTIMATE_IDS
-            rate = link_budget.estimate_rate_for_link(line, self.rate_hz, speed, estimate_ids)
-            await self._ask_telemetry(max(rate, 1.0), estimate_ids)
+            rate = max(1.0, link_budget.estimate_rate_for_link(line, self.rate_hz, speed, estimate_ids))
+            self.result.telemetry_asked_hz = rate
+            for msg_id in estimate_ids:
+                await self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate, required=False)
         for msg_id, hz in link_budget.STATUS_RATES_HZ.items():
             if msg_id not in (mavlink.MAVLINK_MSG_ID_HEARTBEAT, MSG_ID_EXTENDED_SYS_STATE):
                 await self._command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz, required=False)

@@ -1,4 +1,4 @@
-"""The mock vehicle's transport and dispatch: UDP links, per-peer MAVLink parsing, and the table
+"""The mock vehicle's transport and dispatch: UDP, serial and TCP links, per-peer MAVLink parsing, and the table
 that sends each message type to its handler.
 
 Like PX4 SITL the vehicle has up to two links, each a UDP socket bound to a local port and

@@ -1,4 +1,4 @@
-"""The mock vehicle's MAVLink server: UDP, MAVLink 2 (common), PX4 on the wire.
+"""The mock vehicle's MAVLink server: UDP (and a serial port, TCP), MAVLink 2 (common), PX4 on the wire.
 
 Identity: system 1, component 1 (autopilot), MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4. Like PX4
 SITL it has two links (``links``), each a UDP socket bound to a local port:
@@ -6,7 +6,9 @@ SITL it has two links (``links``), each a UDP socket bound to a local port:
 * the **API link** sends to 127.0.0.1:14540 (MAVSDK/MAVROS/the offboard client listen there),
 * the **GCS link** sends to 127.0.0.1:14550 (QGroundControl); ``gcs_port=0`` disables it,
 
-and every peer that sends a valid MAVLink message to a link's local port becomes a peer of
+plus, when asked, a serial port (``serial``, like PX4's TELEM2; its default streams are scaled
+to half the line, as PX4 does with ``MAV_x_RATE`` 0) and a TCP server (``tcp_port``, a link per
+connection), and every peer that sends a valid MAVLink message to a link's local port becomes a peer of
 that link: telemetry goes to all of them, replies (COMMAND_ACK, PARAM_VALUE, requested
 messages) to the one who asked. The local ports are free ones by default
 (``api_bind_port``/``gcs_bind_port``; the CLI uses PX4's 14580/18570 when they are free).
