@@ -6,14 +6,17 @@ from __future__ import annotations
 
 import json
 import re
+import select
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import pytest
 from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.cli import main
 from offboard.link.null_modem import NullModem
@@ -78,17 +81,80 @@ def _tlog_types(log_dir: Path) -> set[str]:
     return kinds
 
 
-def test_fly_over_a_pseudo_terminal_pair_then_over_tcp(tmp_path):
-    """One vehicle serving a serial line and TCP; a flight over each, one after the other."""
+class _DroppingProxy:
+    """A TCP relay to ``upstream`` (a router) that drops the client's first connection
+    ``drop_after`` wall seconds after the client's arming command, and relays the next one."""
+
+    def __init__(self, upstream: int, drop_after: float):
+        self.server = socket.create_server(("127.0.0.1", 0))
+        self.port = self.server.getsockname()[1]
+        self.upstream, self.drop_after = upstream, drop_after
+        self.connections = 0
+        self.dropped_in_flight = False
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        self.server.settimeout(0.2)
+        while not self._stop.is_set():
+            try:
+                client, _ = self.server.accept()
+            except OSError:
+                continue
+            self.connections += 1
+            with client, socket.create_connection(("127.0.0.1", self.upstream)) as upstream:
+                try:
+                    self._relay(client, upstream, first=self.connections == 1)
+                except OSError:
+                    pass
+
+    def _relay(self, client, upstream, first: bool) -> None:
+        parser = mavlink.MAVLink(None)
+        parser.robust_parsing = True
+        drop_at = None
+        while not self._stop.is_set():
+            readable, _, _ = select.select([client, upstream], [], [], 0.05)
+            if client in readable:
+                data = client.recv(65536)
+                if not data:
+                    return
+                upstream.sendall(data)
+                for message in parser.parse_buffer(data) or []:
+                    if (first and drop_at is None and message.get_type() == "COMMAND_LONG"
+                            and message.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and message.param1 == 1):
+                        drop_at = time.monotonic() + self.drop_after
+            if upstream in readable:
+                data = upstream.recv(65536)
+                if not data:
+                    return
+                client.sendall(data)
+            if drop_at is not None and time.monotonic() >= drop_at:
+                self.dropped_in_flight = True
+                return
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(3)
+        self.server.close()
+
+
+def test_fly_over_a_pseudo_terminal_pair_then_over_tcp_through_a_dropped_connection(tmp_path):
+    """One vehicle serving a serial line and TCP; a flight over each, one after the other; the
+    TCP connection is dropped in flight and dialled again within the link-loss limit."""
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
     with NullModem() as modem:
         vehicle = _Vehicle(tmp_path, "--serial", f"{modem.ends[1]}:921600", "--tcp", str(port))
+        proxy = None
         try:
             serial_run, serial_summary = _fly(tmp_path / "serial", f"serial://{modem.ends[0]}")
-            tcp_run, tcp_summary = _fly(tmp_path / "tcp", f"tcp://127.0.0.1:{port}")
+            proxy = _DroppingProxy(port, drop_after=0.5)  # 2 vehicle seconds after arming: taking off
+            tcp_run, tcp_summary = _fly(tmp_path / "tcp", f"tcp://127.0.0.1:{proxy.port}")
         finally:
+            if proxy is not None:
+                proxy.close()
             out = vehicle.stop()
     assert serial_run.returncode == 0, serial_run.stderr[-2000:] + out
     assert serial_summary["meta"]["connect"] == f"serial://{modem.ends[0]}:921600"
@@ -96,6 +162,8 @@ def test_fly_over_a_pseudo_terminal_pair_then_over_tcp(tmp_path):
     assert serial_summary["meta"]["link"]["dropped_full"] == 0
     assert {"ODOMETRY", "HEARTBEAT", "SET_ATTITUDE_TARGET", "COMMAND_ACK"} <= _tlog_types(tmp_path / "serial" / "logs")
     assert tcp_run.returncode == 0, tcp_run.stderr[-2000:] + out
+    assert proxy.dropped_in_flight and proxy.connections == 2
+    assert tcp_summary["meta"]["link"]["reconnects"] == 1
     assert tcp_summary["meta"]["telemetry_hz"] > 100  # a TCP link is not paced: the law gets its rate
     assert "link carries" not in tcp_run.stderr
     assert "ODOMETRY" in _tlog_types(tmp_path / "tcp" / "logs")

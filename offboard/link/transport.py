@@ -21,8 +21,8 @@ TCP (``tcp://``, ``tcpin://``) and serial (``serial://``) links are byte streams
 rest), hands the newest priority message first and the others after it, the same way. Sends go
 through an ``OutputQueue`` (``offboard.mavlink_stream``): never waiting, at most the line's
 rate on a serial port (its baud rate), and a frame that finds the queue full is dropped whole and
-counted (``stats.dropped_full``). A dropped TCP connection is dialled again every
-``RECONNECT_PERIOD`` (``tcp://``) or waited for (``tcpin://``), a vanished serial device
+counted (``stats.dropped_full``). A dropped TCP connection is dialled again at once
+(``FIRST_RECONNECT``), then every ``RECONNECT_PERIOD`` (``tcp://``) or waited for (``tcpin://``), a vanished serial device
 reopened, each counted in ``stats.reconnects``; while the link is down nothing is heard, so the
 client's link-loss rules (``stale_telemetry``) decide whether the flight goes on.
 
@@ -55,6 +55,8 @@ MAX_BURST = 512
 RECEIVE_BUFFER = 1 << 20
 MAX_STREAM_READ = 1 << 18  # bytes parsed per reader callback on a stream link
 RECONNECT_PERIOD = 0.5  # wall seconds between attempts to get a lost stream link back
+FIRST_RECONNECT = 0.05  # the first attempt comes sooner: a router that is still up answers within the
+                        # client's stale_telemetry, so the flight goes on
 
 
 @dataclass(slots=True)
@@ -294,6 +296,7 @@ class StreamLink(MavlinkLink):
         self._is_closed = False
         self._problem = "not connected yet"
         self.connections = 0
+        self._attempts = 0  # reconnection attempts since the link was last up
 
     # ---- opening and reconnecting
     def _start(self, loop: asyncio.AbstractEventLoop) -> None:
@@ -375,6 +378,7 @@ class StreamLink(MavlinkLink):
         self._channel = channel
         self.peer = getattr(channel, "peer", self.address.device)
         self._problem = ""
+        self._attempts = 0
         if self.connections:
             self.stats.reconnects += 1
         self.connections += 1
@@ -409,7 +413,9 @@ class StreamLink(MavlinkLink):
         if self._is_closed or self._listener is not None or self._timer is not None:
             return  # tcpin:// waits for the next connection
         again = self._reopen_serial if self.address.is_serial else self._dial
-        self._timer = self._loop.call_later(RECONNECT_PERIOD, again)
+        self._attempts += 1
+        delay = FIRST_RECONNECT if self._attempts == 1 and self.connections else RECONNECT_PERIOD
+        self._timer = self._loop.call_later(delay, again)
 
     @property
     def problem(self) -> str:
