@@ -1,8 +1,8 @@
-"""Benchmark: the figure-8 mission flown through the mock vehicle over UDP, a 921600-baud
-serial line and a 57600-baud one (two pseudo-terminals joined by ``offboard.link.null_modem``,
+"""Benchmark: the figure-8 mission flown through the mock vehicle over UDP, TCP (``--links tcp``),
+a 921600-baud serial line and a 57600-baud one (two pseudo-terminals joined by ``offboard.link.null_modem``,
 the slow one paced at its baud rate like a telemetry radio).
 
-    .venv/bin/python tools/bench_links.py [--mission figure8] [--speed 1] [--repeat 1] [--links udp,921600,57600]
+    .venv/bin/python tools/bench_links.py [--mission figure8] [--speed 1] [--repeat 1] [--links udp,tcp,921600,57600]
 
 Prints, per link, each flight's outcome, the position RMSE and max error over the ``figure8``
 segment, the estimator rate the client asked for and the one it got (Hz of vehicle time), and
@@ -57,14 +57,38 @@ def fly_serial(mission: str, speed: float, baud: int, paced: bool, log_dir: Path
     return json.loads((log_dir / "summary.json").read_text())
 
 
+def fly_tcp(mission: str, speed: float, log_dir: Path) -> dict:
+    import socket
+
+    log_dir.mkdir(parents=True, exist_ok=True)
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    vehicle_log = open(log_dir / "vehicle.out", "w")
+    vehicle = subprocess.Popen(
+        [*CLI, "vehicle", "--tcp", str(port), "--api-port", "0", "--gcs-port", "0", "--speed", f"{speed:g}"],
+        stdout=vehicle_log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while "mock vehicle" not in (log_dir / "vehicle.out").read_text() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        subprocess.run([*CLI, "fly", mission, "--connect", f"tcp://127.0.0.1:{port}", "--log-dir", str(log_dir)],
+                       capture_output=True, text=True, timeout=900, stdin=subprocess.DEVNULL)
+    finally:
+        vehicle.terminate()
+        vehicle.wait(10)
+        vehicle_log.close()
+    return json.loads((log_dir / "summary.json").read_text())
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--mission", default="figure8")
     parser.add_argument("--segment", default="figure8", help="segment whose error is reported")
     parser.add_argument("--speed", type=float, default=1.0, help="mock vehicle speed (default 1: real time)")
     parser.add_argument("--repeat", type=int, default=1, help="flights per link")
-    parser.add_argument("--links", default="udp,921600,57600",
-                        help="comma-separated: udp, or a baud rate (a pty pair; paced below 921600)")
+    parser.add_argument("--links", default="udp,tcp,921600,57600",
+                        help="comma-separated: udp, tcp, or a baud rate (a pty pair; paced below 921600)")
     parser.add_argument("--pace-all", action="store_true", help="pace the relay at 921600 baud too")
     args = parser.parse_args()
 
@@ -82,6 +106,9 @@ def main() -> None:
                 if name == "udp":
                     summary = fly_udp(args.mission, args.speed, log_dir)
                     label = "udp"
+                elif name == "tcp":
+                    summary = fly_tcp(args.mission, args.speed, log_dir)
+                    label = "tcp"
                 else:
                     baud = int(name)
                     paced = baud < 921600 or args.pace_all
