@@ -1,4 +1,4 @@
-"""The mock vehicle's MAVLink server: UDP, MAVLink 2 (common), PX4 on the wire.
+"""The mock vehicle's MAVLink server: UDP (and a serial port, TCP), MAVLink 2 (common), PX4 on the wire.
 
 Identity: system 1, component 1 (autopilot), MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4. Like PX4
 SITL it has two links (``links``), each a UDP socket bound to a local port:
@@ -6,7 +6,9 @@ SITL it has two links (``links``), each a UDP socket bound to a local port:
 * the **API link** sends to 127.0.0.1:14540 (MAVSDK/MAVROS/the offboard client listen there),
 * the **GCS link** sends to 127.0.0.1:14550 (QGroundControl); ``gcs_port=0`` disables it,
 
-and every peer that sends a valid MAVLink message to a link's local port becomes a peer of
+plus, when asked, a serial port (``serial``, like PX4's TELEM2; its default streams are scaled
+to half the line, as PX4 does with ``MAV_x_RATE`` 0) and a TCP server (``tcp_port``, a link per
+connection), and every peer that sends a valid MAVLink message to a link's local port becomes a peer of
 that link: telemetry goes to all of them, replies (COMMAND_ACK, PARAM_VALUE, requested
 messages) to the one who asked. The local ports are free ones by default
 (``api_bind_port``/``gcs_bind_port``; the CLI uses PX4's 14580/18570 when they are free).
@@ -54,12 +56,12 @@ from offboard.signing import Signing, unsigned_frame
 from offboard.vehicle.autopilot import Event
 from offboard.vehicle.commands import CommandHandlers
 from offboard.vehicle.config import DEFAULT_HOME, VehicleConfig
-from offboard.vehicle.links import Address, Link, Transport, open_link
+from offboard.vehicle.links import Address, Link, Transport, open_link, open_serial_link, open_tcp_listener
 from offboard.vehicle.param_protocol import ParameterProtocol
 from offboard.vehicle.setpoint_decoding import SetpointHandlers
 from offboard.vehicle.simulation import SimulatedVehicle
 from offboard.vehicle.telemetry import DEFAULT_RATES_HZ, TelemetryBuilder
-from offboard.vehicle.telemetry_schedule import TelemetrySchedule
+from offboard.vehicle.telemetry_schedule import TelemetrySchedule, fit_rates
 
 # the messages that carry the estimate (limited to an estimator model's output rate)
 ESTIMATE_MESSAGES = frozenset({mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
@@ -102,7 +104,7 @@ class VehicleServer:
         self.mav = mavlink.MAVLink(None, srcSystem=self.system_id, srcComponent=self.component_id)
         self.mav.robust_parsing = True
         self.telemetry = TelemetryBuilder(self)
-        self.schedule = TelemetrySchedule(DEFAULT_RATES_HZ, self.vehicle.control_dt)
+        self.default_rates = dict(DEFAULT_RATES_HZ)
         self.stats: Counter[str] = Counter()
         self.on_event = on_event
         self.signing: Signing | None = None
@@ -116,6 +118,11 @@ class VehicleServer:
                                    self.faults, clock=lambda: self.vehicle.t)
         self._telemetry_credit: dict[int, float] = {}
         self._open_links()
+        paced = [link.bytes_per_second for link in self.transport.paced]
+        if paced:
+            # like PX4 on a UART (MAV_x_RATE 0): the default streams take half of the slowest line
+            self.default_rates = fit_rates(DEFAULT_RATES_HZ, 0.5 * min(paced))
+        self.schedule = TelemetrySchedule(self.default_rates, self.vehicle.control_dt)
         self.commands = CommandHandlers(self)
         self.parameter_protocol = ParameterProtocol(self)
         self.setpoints = SetpointHandlers(self)
@@ -140,6 +147,17 @@ class VehicleServer:
             except InputError:
                 self.close()
                 raise
+        try:
+            if c.serial is not None:
+                from offboard.link.url import parse_serial_device
+
+                device = parse_serial_device(c.serial, f"--serial {c.serial}")
+                self.transport.links.append(open_serial_link("serial", device.device, device.baud, 2))
+            if c.tcp_port is not None:
+                self.transport.tcp_listener = open_tcp_listener(c.bind_address, c.tcp_port)
+        except InputError:
+            self.close()
+            raise
 
     @property
     def links(self) -> list[Link]:
@@ -149,6 +167,11 @@ class VehicleServer:
     def api_local_port(self) -> int | None:
         link = self.transport.link("api")
         return link.local_port if link else None
+
+    @property
+    def tcp_local_port(self) -> int | None:
+        listener = self.transport.tcp_listener
+        return None if listener is None else listener.getsockname()[1]
 
     @property
     def gcs_local_port(self) -> int | None:
@@ -215,7 +238,6 @@ class VehicleServer:
         control_dt = self.vehicle.control_dt
         wall_start = time.monotonic()
         vehicle_start = self.vehicle.t
-        sockets = [link.sock for link in self.links]
         poll_every = 1 if speed > 0 else 4
         ticks = 0
         while not stop.is_set() and self.vehicle.t < until:
@@ -223,6 +245,7 @@ class VehicleServer:
                 due_wall = wall_start + (self.vehicle.t + control_dt - vehicle_start) / speed
                 now = time.monotonic()
                 if due_wall > now:
+                    sockets = self.transport.fds()
                     if sockets:
                         readable, _, _ = select.select(sockets, [], [], min(due_wall - now, 0.05))
                         if readable:
@@ -266,6 +289,7 @@ class VehicleServer:
                 self._send_due()
             self._drain_events()
             self.transport.release_delayed()
+            self.transport.flush_streams()
 
     def _drain_events(self) -> None:
         events = self.autopilot.events
@@ -295,8 +319,11 @@ class VehicleServer:
         """The link counters in one line (for the vehicle's log)."""
         s = self.stats
         refused = ", ".join(f"{key} {s[key]}" for key in sorted(s) if key in _REFUSAL_COUNTERS and s[key])
+        streams = ""
+        if self.config.serial is not None or self.config.tcp_port is not None:
+            streams = f"; dropped on a full serial/TCP line: {s['stream_dropped']}"
         return (f"{s['datagrams']} datagrams, {s['messages']} messages handled, {s['sent']} sent; "
-                f"refused: {refused or 'none'}; {self.signing_summary()}")
+                f"refused: {refused or 'none'}{streams}; {self.signing_summary()}")
 
     def _send_due(self) -> None:
         factor = 1.0 if self.faults is None else self.faults.telemetry_factor(self.vehicle.t)
