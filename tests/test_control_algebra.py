@@ -382,5 +382,10 @@ def test_a_slow_rate_loop_gives_every_law_the_same_linearised_position_feedback(
         for _ in range(100):  # 1 s of a constant 1 mm error
             u = channel.step(1e-3, 0.0, 0.0, 0.01)[0]
         assert (u - kp * 1e-3) / 1e-3 == pytest.approx(ki, rel=0.02)
+        channel.reset()
+        for _ in range(300):  # 3 s of a 5 cm error: the integral's share stops at its authority
+            u = channel.step(0.05, 0.0, 0.0, 0.01)[0]
+        wound_up = u - kp * 0.05
+        assert 0.9 <= wound_up <= 1.1  # RATE_LOOP_INTEGRAL_AUTHORITY, 1 m/s^2
     # the torque-level defaults are the law's own
     assert make_controller(name, sih).gains.x == make_controller(name, X500).gains.x

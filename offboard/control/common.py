@@ -91,6 +91,11 @@ RATE_LOOP_ATTITUDE_GAIN = 2.8  # [1/s] angle error -> virtual rate, at tau = 0.0
 # gain is held where tools/inner_loop_margins.py keeps the slowest mode's damping at about 0.25
 # with 20 ms of delay (PX4 SITL figure8 RMSE 5-6 cm, from 7-9 cm time-scaled).
 RATE_LOOP_POSITION_FEEDBACK = (19.0, 7.7, 12.6)  # (Kp [1/s^2], Kd [1/s], Ki [1/s^3]) at tau = 0.075 s
+# What the integral may ask for, Ki x integral_limit: enough for what the model and the online
+# force estimate leave (a bias of a few degrees of tilt), small enough that the integral wound up
+# while the tilt is at its bound (a circle's lead-in on SIH, whose drag alone takes 11 deg at
+# 2 m/s) does not throw the vehicle past the path when the bound lets go.
+RATE_LOOP_INTEGRAL_AUTHORITY = 1.0  # [m/s^2]
 RATE_LOOP_SETPOINTS = ("attitude", "rates")
 POSITION_AXES = ("x", "y", "z")
 
@@ -127,7 +132,8 @@ def slowed_defaults(model: type[Gains], params, slow_down: Callable[[dict, float
     error to virtual rate; with a slow rate loop the roll and pitch channels are slowed to
     :data:`RATE_LOOP_ATTITUDE_GAIN` (scaled for the loop) instead of by the common sigma, and
     ``position_feedback(channel, kp, kd, ki)`` sets the x and y channels (in place) to the
-    linearised feedback :data:`RATE_LOOP_POSITION_FEEDBACK` (time-scaled for the loop)."""
+    linearised feedback :data:`RATE_LOOP_POSITION_FEEDBACK` (time-scaled for the loop), their
+    integral bounded to :data:`RATE_LOOP_INTEGRAL_AUTHORITY`."""
     gains = model().model_dump()
     scales = inner_loop_scales(params, setpoint)
     tau = getattr(params, "rate_loop_time_constant", None)
@@ -146,6 +152,8 @@ def slowed_defaults(model: type[Gains], params, slow_down: Callable[[dict, float
         kp, kd, ki = RATE_LOOP_POSITION_FEEDBACK
         for axis in ("x", "y"):
             position_feedback(gains[axis], kp * time_scale**2, kd * time_scale, ki * time_scale**3)
+            if "integral_limit" in gains[axis]:
+                gains[axis]["integral_limit"] = RATE_LOOP_INTEGRAL_AUTHORITY / (ki * time_scale**3)
     if "feedback_derivative" in gains:
         gains["feedback_derivative"] = scales.feedback_derivative
         gains["feedforward_lead"] = scales.feedforward_lead
