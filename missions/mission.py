@@ -28,6 +28,7 @@ from offboard.trajectory import (
 )
 from offboard.trajectory.bounds import Bounds
 from offboard.trajectory.polynomial import rest_to_rest_duration
+from offboard.trajectory.transition import is_at_rest as _is_at_rest
 
 Vec3 = tuple[float, float, float]
 
@@ -81,14 +82,6 @@ class Mission:
         A combination of values that no reference can be built from raises ``InputError``
         naming the segment."""
         return build_timeline(self, tuple(float(v) for v in start_position), float(start_yaw))
-
-
-def _is_at_rest(point: ReferencePoint, tolerance: float = 1e-9) -> bool:
-    return all(
-        abs(v) <= tolerance
-        # snap is left out: the min-snap rest-to-rest profile ends with a (harmless) snap jump
-        for v in (*point.velocity, *point.acceleration, *point.jerk, point.yaw_rate, point.yaw_acceleration)
-    )
 
 
 def _rest(position: Vec3, yaw: float) -> ReferencePoint:

@@ -1,6 +1,7 @@
 """`quad-offboard fly --mqtt` end to end: the embedded mock vehicle, a real mosquitto broker and a
-paho-mqtt peer that watches the flight and lands it with a remote command; pymavlink's own
-mavlogdump.py then reads the flight's tlog."""
+paho-mqtt peer that watches the flight, sends it somewhere else (goto, one refused by the
+geofence), resumes the mission and lands it with remote commands; pymavlink's own mavlogdump.py
+then reads the flight's tlog."""
 
 from __future__ import annotations
 
@@ -22,7 +23,27 @@ def _decoded(peer: Peer, topic: str) -> list:
     return [json.loads(p) if p[:1] == b"{" else p.decode() for t, p, _ in list(peer.messages) if t == topic]
 
 
-def test_remote_land_over_mqtt_ends_the_flight_in_auto_land_with_exit_1(tmp_path):
+def _ack(peer: Peer, prefix: str, command_id: str, timeout: float = 20.0) -> dict:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for ack in _decoded(peer, f"{prefix}/command/ack"):
+            if ack.get("id") == command_id:
+                return ack
+        time.sleep(0.02)
+    raise AssertionError(f"no ack for {command_id} within {timeout} s")
+
+
+def _telemetry_until(peer: Peer, prefix: str, condition, timeout: float, what: str) -> dict:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for m in _decoded(peer, f"{prefix}/telemetry")[-20:]:
+            if condition(m):
+                return m
+        time.sleep(0.02)
+    raise AssertionError(f"no telemetry {what} within {timeout} s")
+
+
+def test_remote_goto_resume_and_land_over_mqtt_end_the_flight_in_auto_land_with_exit_1(tmp_path):
     _need_tools()
     broker = Broker(tmp_path).start()
     peer = Peer(broker.port, "quad-offboard/#")
@@ -44,6 +65,19 @@ def test_remote_land_over_mqtt_ends_the_flight_in_auto_land_with_exit_1(tmp_path
         sample = flying[-1]
         assert abs(sample["z"] - 2.0) < 0.3 and sample["z_ref"] == pytest.approx(2.0, abs=0.05)
         assert sample["mode"] == "OFFBOARD" and sample["armed"] is True
+        x0 = sample["x"]
+        peer.publish(f"{prefix}/command", json.dumps({"command": "goto", "id": "far", "position": [500, 0, 2]}))
+        peer.publish(f"{prefix}/command", json.dumps({"command": "goto", "id": "g1", "position": [0.6, 0, 2]}))
+        far, went = _ack(peer, prefix, "far"), _ack(peer, prefix, "g1")
+        assert far["result"] == "rejected" and "geofence.radius" in far["reason"], far
+        assert went["result"] == "accepted", went
+        there = _telemetry_until(peer, prefix, lambda m: m["segment"] == "goto" and abs(m["x"] - x0 - 0.6) < 0.12
+                                 and abs(m["vx_ref"]) < 1e-3, 30.0, "at rest at the goto position")
+        assert there["mode"] == "OFFBOARD" and abs(there["z"] - 2.0) < 0.3
+        peer.publish(f"{prefix}/command", json.dumps({"command": "resume", "id": "r1"}))
+        assert _ack(peer, prefix, "r1")["result"] == "accepted"
+        _telemetry_until(peer, prefix, lambda m: m["segment"] == "hover" and abs(m["x"] - x0) < 0.12, 30.0,
+                         "back on the hover segment where it was left")
         peer.publish(f"{prefix}/command", json.dumps({"command": "land", "id": "t1"}))
         _, stderr = fly.communicate(timeout=60.0)
         # the broker forwards to the peer after fly has exited: wait (bounded) for the bridge's
@@ -59,8 +93,8 @@ def test_remote_land_over_mqtt_ends_the_flight_in_auto_land_with_exit_1(tmp_path
         broker.stop()
     assert fly.returncode == 1, stderr[-1500:]
     assert "remote command 'land' over MQTT" in stderr
-    acks = _decoded(peer, f"{prefix}/command/ack")
-    assert acks and acks[0]["ok"] is True and acks[0]["id"] == "t1"
+    acks = [a for a in _decoded(peer, f"{prefix}/command/ack") if a["id"] == "t1"]
+    assert acks and acks[0]["result"] == "accepted"
     events = [e["event"] for e in _decoded(peer, f"{prefix}/events")]
     assert "command" in events and "abort" in events and "phase" in events
     assert _decoded(peer, f"{prefix}/status")[-1] == "offline"

@@ -21,7 +21,7 @@ import pytest
 from offboard.errors import InputError
 from offboard.model.state import State
 from offboard.mqtt import (
-    COMMANDS, TELEMETRY_FIELDS, MqttAddress, MqttBridge, RemoteCommand, TelemetrySample, parse_command,
+    COMMANDS, SCHEMA_VERSION, TELEMETRY_FIELDS, MqttAddress, MqttBridge, RemoteCommand, TelemetrySample, parse_command,
     parse_mqtt_url,
 )
 from offboard.trajectory.base import ReferencePoint
@@ -187,26 +187,59 @@ async def wait_until(condition, timeout: float, what: str) -> None:
 
 # ---------------------------------------------------------------------------- pure parts
 def test_url_forms_and_bad_urls_name_the_url():
-    assert parse_mqtt_url("mqtt://127.0.0.1:1884") == MqttAddress("127.0.0.1", 1884, None)
-    assert parse_mqtt_url("mqtt://broker.local") == MqttAddress("broker.local", 1883, None)
-    assert parse_mqtt_url("mqtt://[::1]:2000/lab/quad7") == MqttAddress("::1", 2000, "lab/quad7")
-    for bad, why in [("127.0.0.1:1883", "expected mqtt://"), ("mqtts://h:1", "unsupported scheme"),
+    env: dict = {}
+    assert parse_mqtt_url("mqtt://127.0.0.1:1884", env) == MqttAddress("127.0.0.1", 1884, None)
+    assert parse_mqtt_url("mqtt://broker.local", env) == MqttAddress("broker.local", 1883, None)
+    assert parse_mqtt_url("mqtt://[::1]:2000/lab/quad7", env) == MqttAddress("::1", 2000, "lab/quad7")
+    for bad, why in [("127.0.0.1:1883", "expected mqtt://"), ("ws://h:1", "unsupported scheme"),
                      ("mqtt://:1883", "no host"), ("mqtt://h:abc", "not a number"), ("mqtt://h:70000", "out of range"),
                      ("mqtt://h:1/a/#", "wildcards"), ("mqtt://::1:5", "brackets")]:
         with pytest.raises(InputError, match=why) as info:
-            parse_mqtt_url(bad)
+            parse_mqtt_url(bad, env)
         assert repr(bad) in str(info.value)
     with pytest.raises(InputError, match="prefix"):
         MqttBridge("mqtt://127.0.0.1:1", prefix="a/+/b")
 
 
+def test_credentials_and_tls_files_from_the_url_or_the_environment(tmp_path):
+    ca = tmp_path / "ca.pem"
+    ca.write_text("not read until connecting")
+    url = f"mqtts://pilot:s%40cret@broker.lab/fleet?ca={ca}"
+    address = parse_mqtt_url(url, {})
+    assert (address.tls, address.port, address.username, address.password, address.ca_file, address.root) == \
+        (True, 8883, "pilot", "s@cret", str(ca), "fleet")
+    assert "s@cret" not in str(address) and "s@cret" not in repr(address)
+    env = {"QUAD_OFFBOARD_MQTT_USERNAME": "ops", "QUAD_OFFBOARD_MQTT_PASSWORD": "pw",
+           "QUAD_OFFBOARD_MQTT_CA": str(ca)}
+    from_env = parse_mqtt_url("mqtts://broker.lab:9000", env)
+    assert (from_env.username, from_env.password, from_env.ca_file, from_env.port) == ("ops", "pw", str(ca), 9000)
+    assert parse_mqtt_url("mqtt://u:url@h", env).password == "url"  # the URL wins
+    for bad, why in [(f"mqtt://h?ca={ca}", "need mqtts://"), ("mqtts://h?ca=/no/such/ca.pem", "does not exist"),
+                     (f"mqtts://h?pin={ca}", "unknown query key 'pin'"), (f"mqtts://h?key={ca}", "needs its certificate"),
+                     ("mqtt://:hunter2@h", "empty user name")]:
+        with pytest.raises(InputError, match=why) as info:
+            parse_mqtt_url(bad, {})
+        assert "hunter2" not in str(info.value)
+    with pytest.raises(InputError, match="without a user name"):
+        parse_mqtt_url("mqtt://h", {"QUAD_OFFBOARD_MQTT_PASSWORD": "pw"})
+
+
 def test_command_validation_names_the_field():
     assert parse_command(b'{"command": "land", "id": "7"}').command == "land"
+    goto = parse_command(b'{"command": "goto", "position": [1, -2.5, 3], "sysid": 4, "schema": 2}')
+    assert (goto.command, goto.position, goto.sysid) == ("goto", (1.0, -2.5, 3.0), 4)
     for payload, fragment in [(b"not json", "not JSON"), (b"[1]", "JSON list"), (b"{}", "'command': missing"),
                               (b'{"command": "flip"}', "'command'"), (b'{"command": 3}', "'command'"),
                               (b'{"command": "hold", "speed": 2}', "'speed': unknown field"),
                               (b'{"command": "hold", "id": 5}', "'id'"), (b"\xff\xfe", "not JSON"),
-                              (b'{"command": "hold", "id": "' + b"x" * 5000 + b'"}', "exceeds")]:
+                              (b'{"command": "hold", "id": "' + b"x" * 5000 + b'"}', "exceeds"),
+                              (b'{"command": "goto"}', "'position': missing"),
+                              (b'{"command": "goto", "position": [1, 2]}', "'position.2': missing"),
+                              (b'{"command": "goto", "position": [1, 2, 1e6]}', "'position': 1000000.0 is not"),
+                              (b'{"command": "goto", "position": [1, 2, "3"]}', "'position"),
+                              (b'{"command": "hold", "position": [1, 2, 3]}', "only goto"),
+                              (b'{"command": "hold", "schema": 1}', "'schema': version 1"),
+                              (b'{"command": "hold", "sysid": 0}', "'sysid'")]:
         with pytest.raises(ValueError, match=fragment):
             parse_command(payload)
 
@@ -258,7 +291,7 @@ async def test_telemetry_status_and_events_arrive_as_documented(broker, peer_fac
     assert peer.on(f"{prefix}/status")[0] == "online"
     first = got[0]
     assert tuple(first) == TELEMETRY_FIELDS
-    assert first["schema"] == 1 and first["seq"] == 1 and first["dropped"] == 0
+    assert first["schema"] == SCHEMA_VERSION and first["seq"] == 1 and first["dropped"] == 0
     assert (first["x"], first["y"], first["z"], first["yaw"], first["r"]) == (1.0, -2.0, 3.0, 1.5, 0.6)
     assert (first["x_ref"], first["yaw_ref"], first["segment"], first["mode"]) == (1.1, 1.4, "circle", "OFFBOARD")
     assert first["armed"] is True and first["missed_deadlines"] == 2
@@ -330,10 +363,11 @@ async def test_valid_command_reaches_the_callback_and_is_acked(broker, peer_fact
         acks = await peer.wait(f"{prefix}/command/ack", count=2)
         peer.publish(f"{prefix}/command", b'{"command": "resume"}')
         acks = await peer.wait(f"{prefix}/command/ack", count=3)
-    assert acks[0]["id"] == "stale" and acks[0]["ok"] is False and "retained" in acks[0]["error"]
+    assert acks[0]["id"] == "stale" and acks[0]["result"] == "rejected" and "retained" in acks[0]["reason"]
     assert [(c.command, c.id) for c in received] == [("land", "abc"), ("resume", None)]
-    assert acks[1] == {"id": "abc", "command": "land", "ok": True, "error": None}
-    assert acks[2]["ok"] is False and "nothing is held" in acks[2]["error"]
+    assert acks[1] == {"schema": SCHEMA_VERSION, "sysid": 1, "id": "abc", "command": "land", "result": "accepted",
+                       "reason": None}
+    assert acks[2]["result"] == "rejected" and "nothing is held" in acks[2]["reason"]
     assert bridge.stats.commands_accepted == 1 and bridge.stats.commands_rejected == 2
 
 
@@ -358,16 +392,34 @@ async def test_malformed_commands_are_acked_counted_and_survived(broker, peer_fa
         peer.publish(f"{prefix}/command", b'{"command": "abort"}')  # and the bridge still listens
         acks = await peer.wait(f"{prefix}/command/ack", count=len(bad) + 2)
         assert bridge.connected
-    assert all(a["ok"] is False for a in acks[:len(bad) + 1]), acks
-    assert "not JSON" in acks[0]["error"]
-    assert "'command'" in acks[1]["error"] and acks[1]["id"] == "t1"
-    assert "'command': missing" in acks[2]["error"]
-    assert "'alt': unknown field" in acks[3]["error"]
-    assert "JSON list" in acks[4]["error"]
-    assert "handler failed" in acks[len(bad)]["error"]
-    assert acks[-1] == {"id": None, "command": "abort", "ok": True, "error": None}
+    assert all(a["result"] == "rejected" for a in acks[:len(bad) + 1]), acks
+    assert "not JSON" in acks[0]["reason"]
+    assert "'command'" in acks[1]["reason"] and acks[1]["id"] == "t1"
+    assert "'command': missing" in acks[2]["reason"]
+    assert "'alt': unknown field" in acks[3]["reason"]
+    assert "JSON list" in acks[4]["reason"]
+    assert "handler failed" in acks[len(bad)]["reason"]
+    assert acks[-1]["result"] == "accepted" and acks[-1]["command"] == "abort" and acks[-1]["id"] is None
     assert calls == ["hold", "abort"]
     assert bridge.stats.commands_rejected == len(bad) + 1 and bridge.stats.commands_accepted == 1
+
+
+async def test_commands_for_another_sysid_are_ignored_not_acked(broker, peer_factory):
+    peer = peer_factory(broker.port, "quad-offboard/+/command/ack")
+    seen: list[RemoteCommand] = []
+    async with MqttBridge(broker.url, system_id=3, on_command=lambda c: seen.append(c)) as bridge:
+        assert bridge.topic_command == "quad-offboard/3/command"
+        await wait_until(lambda: bridge.connected, 5.0, "connected")
+        await asyncio.sleep(0.05)
+        peer.publish("quad-offboard/3/command", b'{"command": "hold", "id": "other", "sysid": 4}')
+        peer.publish("quad-offboard/3/command", b'{"command": "warp", "sysid": 4}')  # invalid, still not ours
+        peer.publish("quad-offboard/4/command", b'{"command": "land", "id": "elsewhere"}')
+        peer.publish("quad-offboard/3/command", b'{"command": "hold", "id": "mine", "sysid": 3}')
+        acks = await peer.wait("quad-offboard/3/command/ack")
+        await asyncio.sleep(0.2)
+    assert [a["id"] for a in peer.on("quad-offboard/3/command/ack")] == ["mine"]
+    assert acks[0]["sysid"] == 3 and acks[0]["result"] == "accepted"
+    assert [c.id for c in seen] == ["mine"] and bridge.stats.commands_ignored == 2
 
 
 async def test_without_callback_commands_wait_for_poll(broker, peer_factory):

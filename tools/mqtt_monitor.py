@@ -3,8 +3,8 @@
     python tools/mqtt_monitor.py mqtt://127.0.0.1:1883                 # print everything
     python tools/mqtt_monitor.py mqtt://127.0.0.1:1883 --send hold     # command, print the ack
 
-The topic prefix is the URL's path or ``quad-offboard/<--system-id>`` (see offboard/mqtt.py for
-the topics and fields). Telemetry is shown one compact line per message; status, events and
+The topics are ``ROOT/<--system-id>/...``, ROOT the URL's path or ``quad-offboard`` (see README.md
+"MQTT" for the topics and fields). Telemetry is shown one compact line per message; status, events and
 acks in full. Exit 0; 1 if ``--send`` got no ack or a refusal within ``--timeout``; 2 bad input.
 """
 
@@ -35,9 +35,9 @@ def telemetry_line(m: dict) -> str:
 
 async def run(args) -> int:
     address = parse_mqtt_url(args.url)
-    prefix = address.prefix or f"quad-offboard/{args.system_id}"
+    prefix = f"{address.root}/{args.system_id}"
     deadline = None if args.timeout is None else time.monotonic() + args.timeout
-    async with aiomqtt.Client(address.host, address.port) as client:
+    async with aiomqtt.Client(address.host, address.port, **address.client_options()) as client:
         await client.subscribe(f"{prefix}/#", qos=1)
         if args.send:
             payload = {"command": args.send, "id": args.id or f"monitor-{int(time.time())}"}
@@ -61,7 +61,7 @@ async def run(args) -> int:
             if args.send and topic == "command/ack":
                 ack = json.loads(text)
                 if ack.get("id") == payload["id"]:
-                    return 0 if ack.get("ok") else 1
+                    return 0 if ack.get("result") == "accepted" else 1
             seen += 1
             if args.count and seen >= args.count:
                 break
@@ -70,9 +70,9 @@ async def run(args) -> int:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("url", help="mqtt://HOST[:PORT][/PREFIX]")
+    parser.add_argument("url", help="mqtt[s]://HOST[:PORT][/ROOT]")
     parser.add_argument("--system-id", type=int, default=1, help="vehicle system id in the default prefix")
-    parser.add_argument("--send", choices=COMMANDS, help="publish this command and wait for its ack")
+    parser.add_argument("--send", choices=[c for c in COMMANDS if c != "goto"], help="publish this command and wait for its ack")
     parser.add_argument("--id", help="command id echoed in the ack")
     parser.add_argument("--count", type=int, help="stop after N messages")
     parser.add_argument("--timeout", type=float, help="stop after S seconds (default: forever; 5 with --send)")

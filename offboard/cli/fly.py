@@ -8,7 +8,7 @@ Exit 0: mission done, landed, disarmed. 1: aborted (reason printed; the vehicle 
 hold or land). 2: bad input (mission, arguments, URL), before anything is armed.
 Logs in ``--log-dir``: ``flight.csv`` and ``summary.json`` (offboard.log), ``flight.tlog``
 (every MAVLink packet sent and received), ``vehicle.yaml`` and, for the mock, ``vehicle.log``.
-``--mqtt URL`` publishes telemetry and events and takes hold/land/abort commands (offboard.mqtt).
+``--mqtt URL`` publishes telemetry and events and takes hold/resume/goto/land/abort commands (offboard.mqtt).
 """
 
 from __future__ import annotations
@@ -46,7 +46,8 @@ def register(subparsers) -> None:
     parser.add_argument("--log-dir", metavar="DIR", help="where the logs go (default: logs/<mission>-<timestamp>)")
     parser.add_argument("--plot", action="store_true", help="also write PNG plots into the log directory")
     parser.add_argument("--mqtt", metavar="URL",
-                        help="mqtt://HOST[:PORT][/PREFIX]: telemetry and events out, hold/land/abort commands in")
+                        help="mqtt[s]://[USER@]HOST[:PORT][/ROOT][?ca=FILE&cert=FILE&key=FILE]: telemetry and "
+                             "events out on ROOT/<sysid>/..., hold/resume/goto/land/abort commands in")
     parser.add_argument("--signing-key", metavar="FILE",
                         help="MAVLink 2 signing: sign every packet and accept only signed ones; FILE holds 32 raw "
                              "key bytes or a passphrase (SHA-256, as MAVProxy) and must not be accessible by group "
@@ -189,16 +190,26 @@ class StatusLine:
 
 # ---------------------------------------------------------------------------- flying
 def _remote_command_handler(client, bridge):
-    """What an MQTT command does to the flight (runs in the event loop; must not block)."""
+    """What an MQTT command does to the flight (runs in the event loop; must not block):
+    hold, resume and goto steer the mission in OFFBOARD (offboard.client.detours); land and abort
+    end it in the autopilot's AUTO.LAND (exit 1)."""
     from offboard.link import px4
 
     def on_command(command) -> str | None:
-        if command.command == "resume":
-            return "nothing to resume: hold hands the vehicle to the autopilot (continue from QGroundControl)"
-        action = px4.HOLD if command.command == "hold" else px4.LAND
-        client.request_stop(f"remote command {command.command!r} over MQTT", action=action)
-        bridge.event("command", command=command.command, id=command.id)
-        return None
+        if command.command == "hold":
+            reason = client.hold()
+        elif command.command == "resume":
+            reason = client.resume()
+        elif command.command == "goto":
+            reason = client.goto(command.position)
+        else:
+            what = "abort" if command.command == "abort" else "remote command 'land'"
+            client.request_stop(f"{what} over MQTT", action=px4.LAND)
+            reason = None
+        if reason is None:
+            details = {} if command.position is None else {"position": list(command.position)}
+            bridge.event("command", command=command.command, id=command.id, **details)
+        return reason
 
     return on_command
 

@@ -19,6 +19,7 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from offboard.client.detours import FlightPlan
 from offboard.client.landing import TouchdownDetector
 from offboard.client.safety import SafetyLimits, SafetyMonitor, position_error
 from offboard.client.scheduling import SampleScheduler
@@ -134,7 +135,7 @@ class OffboardClient:
         self._trip: str | None = None
         self._stop_request: str | None = None
         self._stop_action = px4.LAND
-        self._timeline = None
+        self._plan: FlightPlan | None = None  # the timeline with the operator's detours
         self._t0: float | None = None  # vehicle time at the start of the timeline
         self._start_yaw = 0.0
         self._crawl_top = math.inf  # height below which the landing's crawl may meet the ground [m]
@@ -163,13 +164,35 @@ class OffboardClient:
             self._stop_request = reason
             self._stop_action = action
 
+    def hold(self) -> str | None:
+        """Stop the mission and hold where braking ends, in OFFBOARD (offboard.client.detours);
+        None if accepted, else why not. Like the other operator commands, call it from the event loop."""
+        return self._operator("hold", lambda plan, elapsed: plan.hold(elapsed))
+
+    def resume(self) -> str | None:
+        """Continue a mission stopped by hold or goto where it was left; None or why not."""
+        return self._operator("resume", lambda plan, elapsed: plan.resume(elapsed))
+
+    def goto(self, position) -> str | None:
+        """Stop the mission and fly to ``position`` (ENU m, relative to the take-off point) inside
+        the geofence, then hold there; None or why not."""
+        return self._operator("goto", lambda plan, elapsed: plan.goto(elapsed, position))
+
+    def _operator(self, name: str, apply) -> str | None:
+        state = self.telemetry.latest
+        if self.phase is not Phase.FLYING or self._plan is None or self._t0 is None or state is None:
+            return f"{name}: not flying the mission (phase {self.phase.value})"
+        if self._stop_request is not None or self._trip is not None:
+            return f"{name}: the flight is ending ({self._stop_request or self._trip})"
+        return apply(self._plan, state.t - self._t0)
+
     def live_status(self) -> dict:
         state = self.telemetry.latest
         age = None if self.link.last_receive_wall is None else time.perf_counter() - self.link.last_receive_wall
         return {
             "phase": self.phase.value,
             "segment": self.segment,
-            "t": 0.0 if (self._t0 is None or state is None) else state.t - self._t0,
+            "t": 0.0 if (self._t0 is None or state is None) else self._plan.mission_time(state.t - self._t0),
             "error": self.error,
             "mode": self.status.mode,
             "armed": self.status.armed,
@@ -351,7 +374,8 @@ class OffboardClient:
         if not await self._wait_for(lambda: self.status.armed, 2.0, vehicle_checks=True):
             raise _Abort("vehicle acknowledged arming but does not report armed")
         state = self.telemetry.latest
-        self._timeline = self.mission.timeline((state.x, state.y, state.z), state.yaw)
+        timeline = self.mission.timeline((state.x, state.y, state.z), state.yaw)
+        self._plan = FlightPlan(timeline, (state.x, state.y, state.z), self.mission.limits, self.mission.geofence)
         self._crawl_top = state.z + self.mission.land.crawl_height
         self.controller.reset()
         self.safety.reset()
@@ -361,9 +385,8 @@ class OffboardClient:
         self._set_phase(Phase.FLYING)  # the next control step starts the timeline
 
     async def _fly_timeline(self) -> None:
-        duration = self._timeline.duration
         await self._watch(lambda: bool(self.touchdown.touched)
-                          or self._t0 is not None and self.telemetry.latest.t - self._t0 >= duration)
+                          or self._t0 is not None and self._plan.finished(self.telemetry.latest.t - self._t0))
 
     async def _finish(self) -> None:
         if self.touchdown.touched:
@@ -453,7 +476,7 @@ class OffboardClient:
                 t = state.t - self._t0
                 if self.velocity_filter is not None:
                     state = self.velocity_filter.update(state)
-                segment, reference = self._timeline.at(t)
+                segment, reference = self._plan.at(t)
                 command = PX4_FLIES if self.flies_reference else self.controller.update(t, state, reference)
                 self.segment = segment
                 self.reference = reference

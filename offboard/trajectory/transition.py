@@ -95,6 +95,15 @@ def needs_transition(previous_end: ReferencePoint, start: ReferencePoint, tolera
     return False
 
 
+def is_at_rest(point: ReferencePoint, tolerance: float = 1e-9) -> bool:
+    """True when the point does not move: velocity, acceleration, jerk and yaw rates all zero."""
+    return all(
+        abs(v) <= tolerance
+        # snap is left out: the min-snap rest-to-rest profile ends with a (harmless) snap jump
+        for v in (*point.velocity, *point.acceleration, *point.jerk, point.yaw_rate, point.yaw_acceleration)
+    )
+
+
 def stop_point(moving: ReferencePoint, duration: float) -> ReferencePoint:
     """A rest state a natural braking distance ahead: ``p + v T / 2`` (mean speed v/2)."""
     return ReferencePoint(

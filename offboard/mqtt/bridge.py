@@ -1,0 +1,354 @@
+"""The bridge between one flight and the broker (aiomqtt): it can never stall a flight.
+
+The flight loop hands samples to ``MqttBridge.offer(sample)``, a synchronous call that never
+blocks, never raises and never waits for the broker; a background task publishes them. The
+broker may be absent, refuse, or vanish mid-flight: the bridge retries every ``backoff_max``
+seconds at most (1 s by default) and the flight goes on. No MQTT type crosses into the client:
+commands come out as ``RemoteCommand`` objects, through a plain callback or ``poll_command()``.
+
+What is queued while the broker is away: the newest ``queue_size`` telemetry samples (the oldest
+is dropped, and counted in ``dropped``), the newest 200 events, and every ack (acks are never
+dropped: each answers a command someone waits on). On reconnection acks go first, then events,
+then telemetry, oldest first. Topics and payloads: README.md "MQTT" and ``offboard.mqtt.schema``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import json
+import logging
+import math
+import random
+import socket
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import aiomqtt
+import paho.mqtt.client as paho
+
+from offboard.errors import InputError
+from offboard.log import json_safe
+from offboard.mqtt.address import MqttAddress, check_topic_root, parse_mqtt_url
+from offboard.mqtt.schema import (
+    SCHEMA_VERSION, CommandRejected, RemoteCommand, TelemetrySample, ack_record, addressed_sysid, finite_or_none, parse_command,
+    readable_id, telemetry_record,
+)
+
+log = logging.getLogger("offboard.mqtt")
+
+
+class _DebugOnly(logging.LoggerAdapter):
+    """paho/aiomqtt log a lost socket as an ERROR; for a best-effort side channel that is
+    routine (the bridge reports outages once itself), so their records go out at DEBUG."""
+
+    def log(self, level, msg, *args, **kwargs):
+        super().log(logging.DEBUG, msg, *args, **kwargs)
+
+
+_library_log = _DebugOnly(logging.getLogger("offboard.mqtt.client"), {})
+
+# ---------------------------------------------------------------------------- the bridge
+@dataclass
+class BridgeStats:
+    offered: int = 0  # offer() calls
+    decimated: int = 0  # offers skipped by the rate limit (expected: the loop runs faster)
+    dropped: int = 0  # accepted samples pushed out of the full queue (oldest first)
+    offer_errors: int = 0  # samples offer() could not read (the call still returned)
+    published: int = 0  # telemetry messages handed to the broker connection
+    events_dropped: int = 0
+    publish_errors: int = 0
+    connects: int = 0  # successful connections (more than 1 = reconnects)
+    connection_failures: int = 0  # attempts refused, timed out, or connections lost
+    commands_received: int = 0
+    commands_accepted: int = 0
+    commands_rejected: int = 0  # malformed, or refused by the consumer
+    commands_ignored: int = 0  # addressed to another sysid
+    last_error: str = ""
+
+
+CommandCallback = Callable[[RemoteCommand], "str | None"]
+
+
+class MqttBridge:
+    """Telemetry, status and events out; commands in. ``start()`` (or ``async with``) returns at
+    once: the connection is made, retried and remade in a background task.
+
+    ``on_command(cmd) -> None | str``: called in the event loop for each valid command; return
+    None to accept it, or a reason to reject it (sent in the ack). It must not block. Without a
+    callback, valid commands wait in a bounded queue for ``poll_command()``.
+    """
+
+    def __init__(self, address: MqttAddress | str, *, system_id: int = 1, prefix: str | None = None,
+                 rate_hz: float = 10.0, queue_size: int = 50, on_command: CommandCallback | None = None,
+                 identifier: str | None = None, keepalive: int = 10, connect_timeout: float = 2.0,
+                 backoff_initial: float = 0.25, backoff_max: float = 1.0, close_timeout: float = 1.5):
+        if isinstance(address, str):
+            address = parse_mqtt_url(address)
+        if not (isinstance(rate_hz, (int, float)) and rate_hz > 0 and not math.isnan(rate_hz)):
+            raise InputError(f"MQTT telemetry rate {rate_hz!r}: expected a positive number of Hz")
+        if not isinstance(queue_size, int) or queue_size < 1:
+            raise InputError(f"MQTT queue size {queue_size!r}: expected an integer >= 1")
+        self.address = address
+        self._client_options = address.client_options()  # bad TLS files are refused here, before a flight
+        self.system_id = int(system_id)
+        self.prefix = check_topic_root(prefix or f"{address.root}/{self.system_id}", "MQTT topic prefix")
+        self.topic_status = f"{self.prefix}/status"
+        self.topic_telemetry = f"{self.prefix}/telemetry"
+        self.topic_events = f"{self.prefix}/events"
+        self.topic_command = f"{self.prefix}/command"
+        self.topic_ack = f"{self.prefix}/command/ack"
+        self.period = 1.0 / rate_hz
+        self.on_command = on_command
+        self.identifier = identifier or f"quad-offboard-{int(system_id)}-{random.getrandbits(32):08x}"
+        self.keepalive = keepalive
+        self.connect_timeout = connect_timeout
+        self.backoff_initial = backoff_initial
+        self.backoff_max = backoff_max
+        self.close_timeout = close_timeout
+        self.stats = BridgeStats()
+        self.connected = False
+        self._samples: collections.deque[dict] = collections.deque(maxlen=queue_size)
+        self._events: collections.deque[dict] = collections.deque(maxlen=200)
+        self._acks: collections.deque[dict] = collections.deque()  # never dropped: one per command received
+        self._commands: collections.deque[RemoteCommand] = collections.deque(maxlen=20)
+        self._next_accept = 0.0  # monotonic time of the next sample the rate limit lets in
+        self._seq = 0
+        self._task: asyncio.Task | None = None
+        self._closing = False
+        self._wake: asyncio.Event | None = None  # cuts a backoff sleep short on close()
+        self._outage_reported = False
+
+    # ------------------------------------------------------------------ the flight loop's side
+    def offer(self, sample: TelemetrySample) -> bool:
+        """Hand over a sample; True if queued for publishing. Never blocks, never raises: it may be
+        called at every control step (the rate limit keeps one sample per period of wall time)."""
+        try:
+            self.stats.offered += 1
+            now = time.monotonic()
+            if now < self._next_accept:
+                self.stats.decimated += 1
+                return False
+            self._next_accept = now + self.period
+            record = telemetry_record(sample, self.system_id)
+            if len(self._samples) == self._samples.maxlen:
+                self.stats.dropped += 1  # deque(maxlen) pushes the oldest out
+            self._samples.append(record)
+            return True
+        except Exception as error:  # a bad sample must not reach into the flight loop
+            self.stats.offer_errors += 1
+            self.stats.last_error = f"offer: {type(error).__name__}: {error}"
+            return False
+
+    def wants_sample(self) -> bool:
+        """True if offer() would take a sample now: lets a 250 Hz loop skip building one."""
+        return time.monotonic() >= self._next_accept
+
+    def event(self, name: str, t: float | None = None, **details) -> None:
+        """Queue an event for ``PREFIX/events`` (never blocks, never raises)."""
+        try:
+            record = {"schema": SCHEMA_VERSION, "sysid": self.system_id, "event": str(name), "wall_time": time.time(),
+                      "t": finite_or_none(t) if t is not None else None}
+            record.update(details)
+            if len(self._events) == self._events.maxlen:
+                self.stats.events_dropped += 1
+            self._events.append(record)
+        except Exception as error:
+            self.stats.last_error = f"event: {type(error).__name__}: {error}"
+
+    def poll_command(self) -> RemoteCommand | None:
+        """The oldest valid command not yet taken (when no ``on_command`` callback is set)."""
+        return self._commands.popleft() if self._commands else None
+
+    # ------------------------------------------------------------------ lifecycle
+    async def __aenter__(self) -> "MqttBridge":
+        self.start()
+        return self
+
+    async def __aexit__(self, *exc) -> None:
+        await self.close()
+
+    def start(self) -> None:
+        if self._task is None:
+            self._wake = asyncio.Event()
+            self._task = asyncio.get_running_loop().create_task(self._run(), name=f"mqtt bridge {self.address}")
+
+    async def close(self) -> None:
+        """Publish what is queued and ``offline`` (retained), disconnect; bounded by close_timeout."""
+        task = self._task
+        if task is None or task.done():
+            return
+        self._closing = True
+        self._wake.set()
+        try:
+            await asyncio.wait_for(asyncio.shield(task), self.close_timeout)
+        except (asyncio.TimeoutError, Exception):
+            pass
+        if not task.done():
+            task.cancel()
+            try:
+                await task
+            except (asyncio.CancelledError, Exception):
+                pass
+
+    # ------------------------------------------------------------------ the background task
+    async def _run(self) -> None:
+        backoff = self.backoff_initial
+        while not self._closing:
+            try:
+                if await self._reachable():
+                    await self._session()
+                    backoff = self.backoff_initial
+                    if self._closing:
+                        return
+                else:
+                    self.stats.connection_failures += 1
+            except aiomqtt.MqttError as error:
+                self.stats.connection_failures += 1
+                self.stats.last_error = f"broker {self.address}: {error}"
+            except asyncio.CancelledError:
+                raise
+            except Exception as error:  # never let the bridge die of a surprise; keep retrying
+                self.stats.connection_failures += 1
+                self.stats.last_error = f"bridge: {type(error).__name__}: {error}"
+                log.debug("MQTT bridge error", exc_info=True)
+            finally:
+                self.connected = False
+            if not self._outage_reported and not self._closing:  # one warning per outage, not per retry
+                log.warning("MQTT: %s; retrying in the background", self.stats.last_error)
+                self._outage_reported = True
+            log.debug("MQTT: retry in %.2f s", backoff)
+            if self._closing:
+                return
+            try:
+                await asyncio.wait_for(self._wake.wait(), backoff * random.uniform(0.8, 1.2))
+            except asyncio.TimeoutError:
+                pass
+            backoff = min(backoff * 2.0, self.backoff_max)
+
+    async def _reachable(self) -> bool:
+        """A TCP probe that is cancellable (aiomqtt connects in an executor thread that cannot be
+        cancelled: a refused or silent broker is found here, without tying up a thread)."""
+        try:
+            _, writer = await asyncio.wait_for(
+                asyncio.open_connection(self.address.host, self.address.port), self.connect_timeout)
+        except (OSError, asyncio.TimeoutError, socket.gaierror) as error:
+            self.stats.last_error = f"broker {self.address} unreachable: {error or type(error).__name__}"
+            log.debug("MQTT: %s", self.stats.last_error)
+            return False
+        writer.close()
+        return True
+
+    async def _session(self) -> None:
+        will = aiomqtt.Will(self.topic_status, b"offline", qos=1, retain=True)
+        async with aiomqtt.Client(self.address.host, self.address.port, **self._client_options,
+                                  identifier=self.identifier, will=will,
+                                  logger=_library_log, keepalive=self.keepalive, timeout=self.connect_timeout,
+                                  max_queued_outgoing_messages=200) as client:
+            self.connected = True
+            self.stats.connects += 1
+            log.log(logging.WARNING if self._outage_reported else logging.INFO,
+                    "MQTT: connected to %s, topics under %s/", self.address, self.prefix)
+            self._outage_reported = False
+            await client.subscribe(self.topic_command, qos=1)
+            await client.publish(self.topic_status, b"online", qos=1, retain=True)
+            receiver = asyncio.get_running_loop().create_task(self._receive(client))
+            try:
+                await self._publish_loop(client, receiver)
+            finally:
+                receiver.cancel()
+                try:
+                    await receiver
+                except (asyncio.CancelledError, aiomqtt.MqttError):
+                    pass
+            if self._closing:  # a clean goodbye: the will is not sent on DISCONNECT
+                await client.publish(self.topic_status, b"offline", qos=1, retain=True, timeout=0.5)
+
+    async def _publish_loop(self, client: aiomqtt.Client, receiver: asyncio.Task) -> None:
+        idle = min(0.02, self.period / 2.0)
+        while True:
+            if receiver.done():  # the connection is gone (the receiver saw it first)
+                receiver.result()
+                raise aiomqtt.MqttError("connection lost")
+            while self._acks:
+                # an ack leaves the queue only once handed to the connection: a lost or backed-up
+                # connection keeps it for the next one
+                if not await self._publish(client, self.topic_ack, self._acks[0], qos=1):
+                    break
+                self._acks.popleft()
+            while self._events:
+                await self._publish(client, self.topic_events, self._events.popleft(), qos=1)
+            while self._samples:
+                record = self._samples.popleft()
+                self._seq += 1
+                record["seq"] = self._seq
+                record["dropped"] = self.stats.dropped
+                # retained: a monitor that subscribes later sees each vehicle's newest sample at once
+                if await self._publish(client, self.topic_telemetry, record, qos=0, retain=True):
+                    self.stats.published += 1
+            if self._closing:
+                return
+            await asyncio.sleep(idle)
+
+    async def _publish(self, client: aiomqtt.Client, topic: str, record: dict, qos: int, retain: bool = False) -> bool:
+        """True once handed to the connection; False if its outgoing queue is full (dropped here)."""
+        try:
+            payload = json.dumps(record, separators=(",", ":"), allow_nan=False, default=str)
+        except ValueError:  # a NaN/inf in an event's details: JSON has none, send null
+            payload = json.dumps(json_safe(record), separators=(",", ":"), allow_nan=False, default=str)
+        try:
+            await client.publish(topic, payload, qos=qos, retain=retain, timeout=2.0)
+        except aiomqtt.MqttCodeError as error:
+            if error.rc == paho.MQTT_ERR_QUEUE_SIZE:  # the socket is backed up: skip, go on
+                self.stats.publish_errors += 1
+                self.stats.last_error = f"publish {topic}: {error}"
+                return False
+            raise
+        return True
+
+    async def _receive(self, client: aiomqtt.Client) -> None:
+        async for message in client.messages:
+            if not message.topic.matches(self.topic_command):
+                continue
+            self._handle_command(message.payload, retained=bool(message.retain))
+
+    def _handle_command(self, payload, retained: bool = False) -> None:
+        if not isinstance(payload, (bytes, bytearray, str)):
+            payload = b"" if payload is None else str(payload).encode()
+        payload = bytes(payload) if not isinstance(payload, str) else payload
+        addressed = addressed_sysid(payload)
+        if addressed is not None and addressed != self.system_id:
+            self.stats.commands_ignored += 1  # another vehicle's: it acks it
+            return
+        self.stats.commands_received += 1
+        command = None
+        try:
+            command = parse_command(payload)
+            if retained:  # a retained "land" would otherwise greet every future flight
+                raise CommandRejected(f"command {command.command!r}: retained message ignored "
+                                      f"(publish commands without the retain flag)")
+            reason = self._deliver(command)
+        except CommandRejected as error:
+            reason = str(error)
+        if reason:
+            self.stats.commands_rejected += 1
+            log.warning("MQTT: command rejected on %s: %s", self.topic_command, reason)
+        else:
+            self.stats.commands_accepted += 1
+        self._acks.append(ack_record(self.system_id, command.id if command else readable_id(payload),
+                                     command.command if command else None, reason))
+
+    def _deliver(self, command: RemoteCommand) -> str | None:
+        if self.on_command is None:
+            if len(self._commands) == self._commands.maxlen:
+                return "too many commands waiting for the flight loop"
+            self._commands.append(command)
+            return None
+        try:
+            reason = self.on_command(command)
+        except Exception as error:  # the consumer's bug: report it, keep the bridge alive
+            log.exception("MQTT: command handler failed")
+            return f"command {command.command!r}: handler failed: {type(error).__name__}: {error}"
+        return None if not reason else f"command {command.command!r}: {reason}"
+
