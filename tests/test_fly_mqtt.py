@@ -108,3 +108,40 @@ def test_remote_goto_resume_and_land_over_mqtt_end_the_flight_in_auto_land_with_
         capture_output=True, text=True, timeout=60)
     assert dump.returncode == 0, dump.stderr[-800:]
     assert "SET_ATTITUDE_TARGET" in dump.stdout and "HEARTBEAT" in dump.stdout
+
+
+def test_broker_killed_and_restarted_mid_flight_changes_nothing_in_the_flight(tmp_path):
+    _need_tools()
+    broker = Broker(tmp_path).start()
+    peer = Peer(broker.port, "quad-offboard/+/telemetry")
+    log_dir = tmp_path / "log"
+    fly = subprocess.Popen([*CLI, "fly", "hover", "--speed", "2", "--log-dir", str(log_dir), "--mqtt", broker.url],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    resumed = None
+    try:
+        _telemetry_until(peer, "quad-offboard/1", lambda m: m["segment"] == "hover", 120.0, "of the hover segment")
+        broker.stop()  # killed: no goodbye to anyone
+        peer.close()
+        time.sleep(1.5)
+        broker.start()
+        back = time.monotonic()
+        peer = Peer(broker.port, "quad-offboard/+/telemetry")
+        deadline = back + 5.0
+        while resumed is None and time.monotonic() < deadline and fly.poll() is None:
+            if any(m["phase"] == "flying" for m in _decoded(peer, "quad-offboard/1/telemetry")):
+                resumed = time.monotonic() - back
+            time.sleep(0.02)
+        _, stderr = fly.communicate(timeout=60.0)
+    finally:
+        if fly.poll() is None:
+            fly.kill()
+            fly.wait(timeout=10)
+        peer.close()
+        broker.stop()
+    assert fly.returncode == 0, stderr[-1500:]
+    assert resumed is not None and resumed < 2.0, f"telemetry back after {resumed} s"
+    summary = json.loads((log_dir / "summary.json").read_text())["meta"]
+    assert summary["outcome"] == "done"
+    # a loaded 2-core test machine misses 0.5-2 % of the 500 steps/s of a --speed 2 flight with or
+    # without MQTT; a loop that waited on the broker (1.5 s away) would miss far more
+    assert summary["missed_deadlines"] <= summary["ticks"] // 10, summary["missed_deadlines"]

@@ -498,3 +498,70 @@ async def test_a_silent_broker_stalls_neither_the_loop_nor_close():
         start = time.monotonic()
         await bridge.close()
         assert time.monotonic() - start < 1.5
+
+
+async def test_acks_are_never_dropped_while_telemetry_is(broker, peer_factory):
+    """Acks wait for the broker however many there are; telemetry keeps only the newest samples."""
+    prefix = "test/acks"
+    late = Broker(broker.directory)  # not started yet: the bridge queues
+    bridge = MqttBridge(late.url, prefix=prefix, rate_hz=1e9, queue_size=5, on_command=lambda c: None,
+                        backoff_initial=0.05)
+    try:
+        async with bridge:
+            for i in range(120):
+                bridge._handle_command(f'{{"command": "hold", "id": "c{i}"}}'.encode())
+                bridge.offer(sample(t=float(i)))
+            assert bridge.stats.dropped == 115 and len(bridge._acks) == 120
+            late.start()
+            peer = peer_factory(late.port, f"{prefix}/#")
+            await wait_until(lambda: bridge.connected, 5.0, "connected")
+            acks = await peer.wait(f"{prefix}/command/ack", count=120)
+            await asyncio.sleep(0.1)
+    finally:
+        late.stop()
+    assert [a["id"] for a in acks] == [f"c{i}" for i in range(120)]
+    telemetry = peer.on(f"{prefix}/telemetry")
+    assert [m["t"] for m in telemetry][-5:] == [115.0, 116.0, 117.0, 118.0, 119.0]
+
+
+async def test_publishing_resumes_within_2_s_of_the_broker_restarting(tmp_path, peer_factory):
+    """The broker is killed for longer than the longest backoff, then comes back on its port."""
+    _need_tools()
+    prefix = "test/restart"
+    restarting = Broker(tmp_path).start()
+    bridge = MqttBridge(restarting.url, prefix=prefix, rate_hz=20.0)
+    gaps: list[float] = []
+    stop = asyncio.Event()
+
+    async def flight_loop():  # a 250 Hz loop that offers every step and must never be held up
+        last = time.perf_counter()
+        while not stop.is_set():
+            await asyncio.sleep(0.004)
+            now = time.perf_counter()
+            gaps.append(now - last)
+            last = now
+            bridge.offer(sample(t=now))
+
+    try:
+        async with bridge:
+            loop_task = asyncio.get_running_loop().create_task(flight_loop())
+            await wait_until(lambda: bridge.connected, 5.0, "connected")
+            restarting.stop()
+            await wait_until(lambda: not bridge.connected, 3.0, "the lost connection noticed")
+            await asyncio.sleep(2.5)  # well past the backoff's cap
+            restarting.start()
+            back = time.perf_counter()
+            peer = peer_factory(restarting.port, f"{prefix}/telemetry")
+            fresh = []
+            while not fresh and time.perf_counter() - back < 5.0:
+                fresh = [m for m in peer.on(f"{prefix}/telemetry") if m["t"] > back]
+                await asyncio.sleep(0.01)
+            resumed = time.perf_counter() - back
+            stop.set()
+            await loop_task
+    finally:
+        restarting.stop()
+    assert fresh, "no telemetry within 5 s of the broker's return"
+    assert resumed < 2.0, f"telemetry back {resumed:.2f} s after the broker returned"
+    assert max(gaps) < 0.25, f"the flight loop was held up {max(gaps) * 1e3:.0f} ms"
+    assert bridge.stats.connects == 2
