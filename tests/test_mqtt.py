@@ -1,13 +1,11 @@
-"""The MQTT bridge against a real broker (mosquitto) and third-party peers (paho-mqtt,
-mosquitto_sub, mosquitto_pub): topics, payloads, retained status and last will, commands, and
+"""The MQTT bridge against a real broker (mosquitto, or amqtt where it is missing) and
+third-party peers (paho-mqtt): topics, payloads, retained status and last will, commands, and
 a broker that is down, comes up later or goes away, while offer() keeps returning at once."""
 
 from __future__ import annotations
 
 import asyncio
 import json
-import os
-import shutil
 import signal
 import socket
 import subprocess
@@ -25,124 +23,17 @@ from offboard.mqtt import (
     parse_mqtt_url,
 )
 from offboard.trajectory.base import ReferencePoint
+from mqtt_brokers import Broker, Peer, publish_once, read_retained
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.timeout(30)  # every wait below is bounded; this is the backstop
 
 
-def _find(tool: str) -> str | None:
-    return shutil.which(tool) or next(
-        (str(p) for p in (Path("/usr/sbin") / tool, Path("/usr/local/sbin") / tool) if p.exists()), None)
-
-
-MOSQUITTO = _find("mosquitto")
-MOSQUITTO_SUB = _find("mosquitto_sub")
-MOSQUITTO_PUB = _find("mosquitto_pub")
-
-
-def _need_tools() -> None:
-    missing = [name for name, path in (("mosquitto", MOSQUITTO), ("mosquitto_sub", MOSQUITTO_SUB),
-                                        ("mosquitto_pub", MOSQUITTO_PUB)) if path is None]
-    if not missing:
-        return
-    message = (f"{', '.join(missing)} not found on PATH or in /usr/sbin: install them with "
-               f"`apt-get install -y mosquitto mosquitto-clients`")
-    if os.environ.get("CI"):
-        pytest.fail(message)
-    pytest.skip(message)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Broker:
-    """A private mosquitto on 127.0.0.1:port, started and stopped by the test."""
-
-    def __init__(self, directory: Path, port: int | None = None):
-        self.port = port or free_port()
-        self.directory = directory
-        self.config = directory / f"mosquitto-{self.port}.conf"
-        self.config.write_text(f"listener {self.port} 127.0.0.1\nallow_anonymous true\npersistence false\n")
-        self.process: subprocess.Popen | None = None
-        self.url = f"mqtt://127.0.0.1:{self.port}"
-
-    def start(self, timeout: float = 5.0) -> "Broker":
-        self.process = subprocess.Popen([MOSQUITTO, "-c", str(self.config)], stdout=subprocess.DEVNULL,
-                                        stderr=open(self.directory / f"mosquitto-{self.port}.log", "ab"),
-                                        stdin=subprocess.DEVNULL)
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.process.poll() is not None:
-                raise RuntimeError(f"mosquitto exited with {self.process.returncode}: "
-                                   f"{(self.directory / f'mosquitto-{self.port}.log').read_text()[-400:]}")
-            try:
-                socket.create_connection(("127.0.0.1", self.port), timeout=0.2).close()
-                return self
-            except OSError:
-                time.sleep(0.02)
-        self.stop()
-        raise RuntimeError(f"mosquitto did not listen on {self.port} within {timeout} s")
-
-    def stop(self) -> None:
-        if self.process is not None and self.process.poll() is None:
-            self.process.kill()
-            self.process.wait(timeout=5)
-        self.process = None
-
-
 @pytest.fixture
 def broker(tmp_path):
-    _need_tools()
     b = Broker(tmp_path).start()
     yield b
     b.stop()
-
-
-class Peer:
-    """A paho-mqtt client in its own thread: what any third-party subscriber would see."""
-
-    def __init__(self, port: int, topic: str):
-        import paho.mqtt.client as paho
-
-        self.messages: list[tuple[str, bytes, bool]] = []
-        self._cond = threading.Condition()
-        self.client = paho.Client(paho.CallbackAPIVersion.VERSION2)
-        subscribed = threading.Event()
-        self.client.on_connect = lambda c, u, f, rc, p: c.subscribe(topic, qos=1)
-        self.client.on_subscribe = lambda *a: subscribed.set()
-        self.client.on_message = self._on_message
-        self.client.connect("127.0.0.1", port)
-        self.client.loop_start()
-        assert subscribed.wait(5.0), "peer could not subscribe"
-
-    def _on_message(self, client, userdata, message):
-        with self._cond:
-            self.messages.append((message.topic, message.payload, bool(message.retain)))
-            self._cond.notify_all()
-
-    def on(self, topic: str) -> list:
-        with self._cond:
-            return [json.loads(p) if p[:1] in (b"{", b"[") else p.decode() for t, p, _ in self.messages if t == topic]
-
-    async def wait(self, topic: str, count: int = 1, timeout: float = 5.0) -> list:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            got = self.on(topic)
-            if len(got) >= count:
-                return got
-            await asyncio.sleep(0.01)
-        raise AssertionError(f"{topic}: {len(self.on(topic))} of {count} messages within {timeout} s; "
-                             f"seen topics {sorted({t for t, _, _ in self.messages})}")
-
-    def publish(self, topic: str, payload) -> None:
-        self.client.publish(topic, payload, qos=1).wait_for_publish(5.0)
-
-    def close(self) -> None:
-        self.client.disconnect()  # first: the network thread then ends at once
-        self.client.loop_stop()
 
 
 @pytest.fixture
@@ -323,11 +214,8 @@ def test_retained_status_and_last_will_on_abrupt_death(broker, tmp_path):
         threading.Thread(target=lambda: (child.stdout.readline(), ready.set()), daemon=True).start()
         assert ready.wait(10.0), "bridge process did not connect"
 
-        def retained() -> str:
-            # a late subscriber gets the retained status at once (-C 1: one message, -W: bounded)
-            out = subprocess.run([MOSQUITTO_SUB, "-h", "127.0.0.1", "-p", str(broker.port), "-t",
-                                  f"{prefix}/status", "-C", "1", "-W", "3"], capture_output=True, text=True, timeout=5)
-            return out.stdout.strip()
+        def retained() -> str:  # what a late subscriber gets at once
+            return read_retained(broker.port, f"{prefix}/status")
 
         assert retained() == "online"
         child.send_signal(signal.SIGKILL)  # no DISCONNECT: the broker must publish the will
@@ -354,12 +242,10 @@ async def test_valid_command_reaches_the_callback_and_is_acked(broker, peer_fact
         return "nothing is held" if cmd.command == "resume" else None
 
     # a retained command left on the broker from an earlier session must not fly this one
-    subprocess.run([MOSQUITTO_PUB, "-h", "127.0.0.1", "-p", str(broker.port), "-q", "1", "-r", "-t",
-                    f"{prefix}/command", "-m", '{"command": "land", "id": "stale"}'], check=True, timeout=5)
+    publish_once(broker.port, f"{prefix}/command", '{"command": "land", "id": "stale"}', retain=True)
     async with MqttBridge(broker.url, prefix=prefix, on_command=on_command) as bridge:
         acks = await peer.wait(f"{prefix}/command/ack")  # the retained one, refused on subscription
-        subprocess.run([MOSQUITTO_PUB, "-h", "127.0.0.1", "-p", str(broker.port), "-q", "1", "-t", f"{prefix}/command",
-                        "-m", '{"command": "land", "id": "abc"}'], check=True, timeout=5)
+        publish_once(broker.port, f"{prefix}/command", '{"command": "land", "id": "abc"}')
         acks = await peer.wait(f"{prefix}/command/ack", count=2)
         peer.publish(f"{prefix}/command", b'{"command": "resume"}')
         acks = await peer.wait(f"{prefix}/command/ack", count=3)
@@ -437,7 +323,6 @@ async def test_without_callback_commands_wait_for_poll(broker, peer_factory):
 
 
 async def test_broker_down_at_start_then_up_then_lost_and_back(tmp_path, peer_factory):
-    _need_tools()
     late = Broker(tmp_path)  # a port nobody listens on yet
     prefix = "test/late"
     bridge = MqttBridge(late.url, prefix=prefix, rate_hz=50.0, backoff_initial=0.05, backoff_max=0.3)
@@ -526,7 +411,6 @@ async def test_acks_are_never_dropped_while_telemetry_is(broker, peer_factory):
 
 async def test_publishing_resumes_within_2_s_of_the_broker_restarting(tmp_path, peer_factory):
     """The broker is killed for longer than the longest backoff, then comes back on its port."""
-    _need_tools()
     prefix = "test/restart"
     restarting = Broker(tmp_path).start()
     bridge = MqttBridge(restarting.url, prefix=prefix, rate_hz=20.0)
@@ -549,9 +433,10 @@ async def test_publishing_resumes_within_2_s_of_the_broker_restarting(tmp_path, 
             restarting.stop()
             await wait_until(lambda: not bridge.connected, 3.0, "the lost connection noticed")
             await asyncio.sleep(2.5)  # well past the backoff's cap
-            restarting.start()
+            # the test's own blocking calls run in threads: the gaps measured are the bridge's alone
+            await asyncio.to_thread(restarting.start)
             back = time.perf_counter()
-            peer = peer_factory(restarting.port, f"{prefix}/telemetry")
+            peer = await asyncio.to_thread(peer_factory, restarting.port, f"{prefix}/telemetry")
             fresh = []
             while not fresh and time.perf_counter() - back < 5.0:
                 fresh = [m for m in peer.on(f"{prefix}/telemetry") if m["t"] > back]

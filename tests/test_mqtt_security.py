@@ -17,7 +17,8 @@ import pytest
 
 from offboard.errors import InputError
 from offboard.mqtt import MqttBridge, RemoteCommand, parse_mqtt_url
-from test_mqtt import MOSQUITTO, ROOT, Broker, _need_tools, wait_until
+from mqtt_brokers import BROKER_KIND, Broker
+from test_mqtt import ROOT, wait_until
 
 pytestmark = pytest.mark.timeout(60)
 PASSWORDS = {"vehicle1": "v1-secret", "vehicle2": "v2-secret", "operator": "op-secret", "viewer": "view-secret"}
@@ -68,25 +69,69 @@ def _pki(directory: Path) -> dict[str, Path]:
     return paths
 
 
+def _acl_rules(text: str) -> tuple[dict[str, list[str]], dict[str, list[str]]]:
+    """(publish, subscribe) topic patterns per user of a mosquitto acl_file (user/topic lines)."""
+    publish: dict[str, list[str]] = {}
+    subscribe: dict[str, list[str]] = {}
+    user = None
+    for line in text.splitlines():
+        words = line.split()
+        if not words or words[0].startswith("#"):
+            continue
+        if words[0] == "user":
+            user = words[1]
+            publish.setdefault(user, [])
+            subscribe.setdefault(user, [])
+        elif words[0] == "topic" and user is not None:
+            access, topic = (words[1], words[2]) if len(words) == 3 else ("readwrite", words[1])
+            if access in ("write", "readwrite"):
+                publish[user].append(topic)
+            if access in ("read", "readwrite"):
+                subscribe[user].append(topic)
+    return publish, subscribe
+
+
 class SecureBroker(Broker):
-    """mosquitto running tools/mosquitto/mosquitto.conf and its ACL, paths and port replaced."""
+    """mosquitto running tools/mosquitto/mosquitto.conf and its ACL, paths and port replaced; or,
+    where only amqtt is at hand, amqtt with the same CA, passwords and ACL rules (amqtt asks for a
+    client certificate but, unlike the mosquitto configuration, does not require one)."""
 
     def __init__(self, directory: Path):
         super().__init__(directory)
         self.pki = _pki(directory)
-        config_dir = "/etc/mosquitto/quad-offboard/"
-        conf = (ROOT / "tools/mosquitto/mosquitto.conf").read_text().replace(config_dir, f"{directory}/")
-        conf = conf.replace("listener 8883", f"listener {self.port} 127.0.0.1")
-        assert f"listener {self.port} 127.0.0.1" in conf and config_dir not in conf
-        # started as root, mosquitto drops to the user "mosquitto", who cannot read pytest's
-        # private temporary directory: stay the user that runs the tests
-        conf += f"\nuser {getpass.getuser()}\n"
-        self.config.write_text(conf)
-        (directory / "acl").write_text((ROOT / "tools/mosquitto/acl").read_text())
+        acl_text = (ROOT / "tools/mosquitto/acl").read_text()
         passwd = directory / "passwd"
-        for i, (user, password) in enumerate(PASSWORDS.items()):
-            subprocess.run(["mosquitto_passwd",
-                            *(["-c"] if i == 0 else []), "-b", str(passwd), user, password], check=True, timeout=10)
+        if self.kind == "mosquitto":
+            config_dir = "/etc/mosquitto/quad-offboard/"
+            conf = (ROOT / "tools/mosquitto/mosquitto.conf").read_text().replace(config_dir, f"{directory}/")
+            conf = conf.replace("listener 8883", f"listener {self.port} 127.0.0.1")
+            assert f"listener {self.port} 127.0.0.1" in conf and config_dir not in conf
+            # started as root, mosquitto drops to the user "mosquitto", who cannot read pytest's
+            # private temporary directory: stay the user that runs the tests
+            conf += f"\nuser {getpass.getuser()}\n"
+            self.config.write_text(conf)
+            (directory / "acl").write_text(acl_text)
+            for i, (user, password) in enumerate(PASSWORDS.items()):
+                subprocess.run(["mosquitto_passwd", *(["-c"] if i == 0 else []), "-b", str(passwd), user, password],
+                               check=True, timeout=10)
+        else:
+            from amqtt.plugins.authentication import Argon2Hasher
+
+            hasher = Argon2Hasher()
+            passwd.write_text("".join(f"{user}:{hasher.hash(password)}\n" for user, password in PASSWORDS.items()))
+            publish, subscribe = _acl_rules(acl_text)
+            config = {
+                "listeners": {"default": {"type": "tcp", "bind": f"127.0.0.1:{self.port}", "ssl": True,
+                                          "cafile": str(self.pki["ca"]), "certfile": str(self.pki["server"]),
+                                          "keyfile": str(self.pki["server_key"])}},
+                "plugins": {
+                    "amqtt.plugins.authentication.AnonymousAuthPlugin": {"allow_anonymous": False},
+                    "amqtt.plugins.authentication.FileAuthPlugin": {"password_file": str(passwd)},
+                    "amqtt.plugins.topic_checking.TopicAccessControlListPlugin": {"publish_acl": publish,
+                                                                                   "acl": subscribe},
+                },
+            }
+            self.config.write_text(json.dumps(config))  # JSON is YAML
         self.url = f"mqtts://127.0.0.1:{self.port}"
 
     def user_url(self, user: str | None, password: str | None = None, certificate: bool = True) -> str:
@@ -99,7 +144,6 @@ class SecureBroker(Broker):
 
 @pytest.fixture
 def secure_broker(tmp_path):
-    _need_tools()
     broker = SecureBroker(tmp_path).start()
     yield broker
     broker.stop()
@@ -119,9 +163,13 @@ async def test_only_the_operator_moves_a_vehicle_over_tls_and_the_acl(secure_bro
         goto = {"command": "goto", "position": [1.0, 0.0, 2.0]}
         # logged in, certificate and all, but the ACL lets neither write vehicle 1's commands
         for user in ("viewer", "vehicle2"):
-            async with await _client(secure_broker.user_url(user)) as intruder:
-                for i in range(20):
-                    await intruder.publish("quad-offboard/1/command", json.dumps({**goto, "id": f"{user}{i}"}), qos=1)
+            try:
+                async with await _client(secure_broker.user_url(user)) as intruder:
+                    for i in range(20):
+                        await intruder.publish("quad-offboard/1/command", json.dumps({**goto, "id": f"{user}{i}"}),
+                                               qos=1)
+            except aiomqtt.MqttError:
+                pass  # a broker may also drop the connection of a client that breaks the ACL
         # the operator may: every one arrives and is answered
         acks: list[dict] = []
         async with await _client(secure_broker.user_url("operator")) as operator:
@@ -143,7 +191,10 @@ async def test_only_the_operator_moves_a_vehicle_over_tls_and_the_acl(secure_bro
     assert vehicle.stats.commands_received == 20
 
 
-@pytest.mark.parametrize("who", ["anonymous", "wrong password", "no client certificate", "unknown CA"])
+REFUSED = ["anonymous", "wrong password", "unknown CA"] + (["no client certificate"] if BROKER_KIND == "mosquitto" else [])
+
+
+@pytest.mark.parametrize("who", REFUSED)
 async def test_a_client_that_cannot_log_in_is_refused(secure_broker, tmp_path, who):
     if who == "anonymous":
         url = secure_broker.user_url(None)
