@@ -18,6 +18,22 @@ from offboard.cli import main
         (["hover", "--speed", "0"], "--speed"),
         (["hover", "--speed", "nan"], "--speed"),
         (["hover", "--connect", "udpin://127.0.0.1:14540", "--speed", "5"], "mock vehicle only"),
+        # fleets
+        (["hover", "--vehicles", "0"], "--vehicles 0: expected 1..16"),
+        (["hover", "--vehicles", "17"], "--vehicles 17"),
+        (["hover", "--vehicles", "2", "--connect", "udpin://127.0.0.1:14540"], "repeat --connect URL --sysid K"),
+        (["hover", "--vehicles", "2", "--sysid", "3"], "no --sysid with it"),
+        (["hover", "--vehicles", "2", "--spacing", "-1"], "--spacing"),
+        (["hover", "--sysid", "1", "--sysid", "2"], "--sysid given 2 times"),
+        (["hover", "--connect", "udpin://127.0.0.1:14540", "--connect", "udpin://127.0.0.1:14541", "--sysid", "1"],
+         "2 --connect URLs need as many --sysid"),
+        (["hover", "--connect", "udpin://127.0.0.1:14540", "--sysid", "1", "--connect", "udpin://127.0.0.1:14540",
+          "--sysid", "2"], "--connect udpin://127.0.0.1:14540 given twice"),
+        (["hover", "--connect", "udpin://127.0.0.1:14540", "--sysid", "3", "--connect", "udpin://127.0.0.1:14541",
+          "--sysid", "3"], "--sysid 3 given twice"),
+        (["hover", "--connect", "udpin://127.0.0.1:14540", "--sysid", "1", "--connect", "tcp://h:1",
+          "--sysid", "2"], "unsupported scheme"),
+        (["hover", "--vehicles", "2", "--mqtt", "mqtts://h?cert=/no/such.pem"], "does not exist"),
     ],
 )
 def test_bad_input_exits_2_before_anything(tmp_path, capsys, argv, fragment):

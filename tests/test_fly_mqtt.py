@@ -109,36 +109,49 @@ def test_remote_goto_resume_and_land_over_mqtt_end_the_flight_in_auto_land_with_
     assert "SET_ATTITUDE_TARGET" in dump.stdout and "HEARTBEAT" in dump.stdout
 
 
-def test_broker_killed_and_restarted_mid_flight_changes_nothing_in_the_flight(tmp_path):
+def test_a_fleet_of_two_flies_through_a_broker_restart_and_one_is_landed_by_command(tmp_path):
+    """Two embedded mocks, sysids 1 and 2, one broker that is killed mid-flight and restarted:
+    both keep flying, both publish again within 2 s; vehicle 2 is then landed by a command (one
+    naming sysid 1 on its topic is ignored), so the fleet exits 1, the worst vehicle's code."""
     broker = Broker(tmp_path).start()
-    peer = Peer(broker.port, "quad-offboard/+/telemetry")
-    log_dir = tmp_path / "log"
-    fly = subprocess.Popen([*CLI, "fly", "hover", "--speed", "2", "--log-dir", str(log_dir), "--mqtt", broker.url],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    resumed = None
+    peer = Peer(broker.port, "quad-offboard/#")
+    log_dir = tmp_path / "fleet"
+    fly = subprocess.Popen([*CLI, "fly", "hover", "--vehicles", "2", "--speed", "2", "--log-dir", str(log_dir),
+                            "--mqtt", broker.url], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    resumed: dict[int, float] = {}
     try:
-        _telemetry_until(peer, "quad-offboard/1", lambda m: m["segment"] == "hover", 120.0, "of the hover segment")
+        for k in (1, 2):
+            _telemetry_until(peer, f"quad-offboard/{k}", lambda m: m["segment"] == "hover", 120.0,
+                             f"of vehicle {k}'s hover segment")
         broker.stop()  # killed: no goodbye to anyone
         peer.close()
         time.sleep(1.5)
         broker.start()
         back = time.monotonic()
-        peer = Peer(broker.port, "quad-offboard/+/telemetry")
-        deadline = back + 5.0
-        while resumed is None and time.monotonic() < deadline and fly.poll() is None:
-            if any(m["phase"] == "flying" for m in _decoded(peer, "quad-offboard/1/telemetry")):
-                resumed = time.monotonic() - back
+        peer = Peer(broker.port, "quad-offboard/#")
+        while len(resumed) < 2 and time.monotonic() < back + 5.0 and fly.poll() is None:
+            for k in (1, 2):
+                if k not in resumed and any(m["phase"] == "flying" for m in _decoded(peer, f"quad-offboard/{k}/telemetry")):
+                    resumed[k] = time.monotonic() - back
             time.sleep(0.02)
-        _, stderr = fly.communicate(timeout=60.0)
+        peer.publish("quad-offboard/2/command", json.dumps({"command": "land", "id": "not-mine", "sysid": 1}))
+        peer.publish("quad-offboard/2/command", json.dumps({"command": "land", "id": "l2", "sysid": 2}))
+        assert _ack(peer, "quad-offboard/2", "l2")["result"] == "accepted"
+        _, stderr = fly.communicate(timeout=90.0)
     finally:
         if fly.poll() is None:
             fly.kill()
             fly.wait(timeout=10)
         peer.close()
         broker.stop()
-    assert fly.returncode == 0, stderr[-1500:]
-    assert resumed is not None and resumed < 2.0, f"telemetry back after {resumed} s"
-    summary = json.loads((log_dir / "summary.json").read_text())["meta"]
-    assert summary["outcome"] == "done" and summary["final_mode"]
+    assert fly.returncode == 1, stderr[-2000:]
+    assert sorted(resumed) == [1, 2] and max(resumed.values()) < 2.0, f"telemetry back after {resumed} s"
+    assert [a["id"] for a in _decoded(peer, "quad-offboard/2/command/ack")] == ["l2"]
+    assert {m["sysid"] for m in _decoded(peer, "quad-offboard/1/telemetry")} == {1}
+    outcomes = {k: json.loads((log_dir / f"vehicle-{k}" / "summary.json").read_text())["meta"] for k in (1, 2)}
+    assert outcomes[1]["outcome"] == "done" and outcomes[1]["system_id"] == 1
+    assert outcomes[2]["outcome"] == "aborted" and "remote command 'land' over MQTT" in outcomes[2]["reason"]
+    table = stderr[stderr.index("fleet of 2"):]
+    assert "│ 1 " in table and "│ 2 " in table and "done" in table and "aborted" in table
     # missed control deadlines are a figure of the machine's load (tools/bench_fleet.py prints
-    # them with and without a broker restart); test_mqtt.py bounds the loop's gaps during one
+    # them); test_mqtt.py bounds the flight loop's gaps while its broker restarts

@@ -47,6 +47,8 @@ def register(subparsers) -> None:
                         help="times faster than real time; 0 = as fast as possible (default 1)")
     parser.add_argument("--home", type=_home, default=None, metavar="LAT,LON,ALT",
                         help="home latitude, longitude [deg] and altitude AMSL [m]")
+    parser.add_argument("--sysid", type=int, default=1, metavar="N",
+                        help="MAVLink system id of the vehicle, 1..250 (default 1; a fleet gives each its own)")
     parser.add_argument("--api-port", type=int, default=14540,
                         help="UDP port the API link sends to (default 14540; 0 disables it)")
     parser.add_argument("--gcs-port", type=int, default=14550,
@@ -146,7 +148,8 @@ def run(args: argparse.Namespace) -> int:
         bind_address=args.bind,
         api_bind_port=bind_port(args.api_bind_port, PX4_API_BIND_PORT) if args.api_port else 0,
         gcs_bind_port=bind_port(args.gcs_bind_port, PX4_GCS_BIND_PORT) if args.gcs_port else 0,
-        parameters=dict(args.param),
+        parameters={"MAV_SYS_ID": float(args.sysid), **dict(args.param)},
+        system_id=args.sysid,
         signing_key=load_signing_key(args.signing_key) if args.signing_key else None,
         require_signing=args.require_signing,
         faults=fault_spec(args),

@@ -44,6 +44,8 @@ class VehicleConfig:
             port = getattr(self, name)
             if not (isinstance(port, int) and 0 <= port <= 65535):
                 raise InputError(f"{name.replace('_', '-')} {port!r}: must be a UDP port 0..65535")
+        if not (isinstance(self.system_id, int) and 1 <= self.system_id <= 250):
+            raise InputError(f"--sysid {self.system_id!r}: a MAVLink system id in 1..250")
         if self.require_signing and self.signing_key is None:
             raise InputError("--require-signing needs --signing-key FILE")
         return self
