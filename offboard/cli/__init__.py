@@ -1,4 +1,4 @@
-"""The ``quad-offboard`` command: ``simulate``, ``check``, ``vehicle``, ``fly``, ``plot``.
+"""The ``quad-offboard`` command: ``simulate``, ``check``, ``vehicle``, ``fly``, ``plot``, ``monitor``.
 
 Each subcommand lives in its own module here and exposes ``register(subparsers)``; the
 parser it adds sets ``func(args) -> int``. Bad input raises ``InputError`` and exits 2 with
@@ -13,7 +13,7 @@ import sys
 
 from offboard.errors import FlightAborted, InputError
 
-SUBCOMMAND_MODULES = ("simulate", "check", "plot", "vehicle", "fly")
+SUBCOMMAND_MODULES = ("simulate", "check", "plot", "vehicle", "fly", "monitor")
 
 
 def build_parser() -> argparse.ArgumentParser:

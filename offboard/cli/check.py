@@ -4,7 +4,6 @@ the peaks each segment asks for (exit 2 if bad, with the same verdict ``fly`` gi
 
 from __future__ import annotations
 
-from missions import describe, load_mission
 from offboard.errors import InputError
 
 
@@ -15,6 +14,8 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from missions import describe, load_mission  # here: every other subcommand starts without it
+
     mission = load_mission(args.mission)
     try:  # the gains are the control engineer's schema: let make_controller judge them
         from offboard.control import make_controller
