@@ -165,6 +165,28 @@ def test_rate_limit_decimates_in_wall_time():
     assert not bridge.wants_sample()  # just took one: the next is due in 50 ms
 
 
+def test_rate_limit_keeps_the_rate_when_offers_come_on_a_late_timer(monkeypatch):
+    """The fly watcher offers every 50 ms and a bit; 60 s of it at 10 Hz must give 600 samples
+    (5 % is the target), not one per two late ticks (545)."""
+    import offboard.mqtt.bridge as bridge_module
+
+    clock = {"now": 1000.0}
+
+    class FakeTime:  # the bridge module's clock only
+        monotonic = staticmethod(lambda: clock["now"])
+        time = staticmethod(time.time)
+
+    monkeypatch.setattr(bridge_module, "time", FakeTime)
+    bridge = MqttBridge("mqtt://127.0.0.1:1", rate_hz=10.0, queue_size=10000)
+    accepted = 0
+    while clock["now"] < 1060.0:
+        accepted += bridge.offer(sample())
+        clock["now"] += 0.055
+    assert 594 <= accepted <= 606, accepted
+    clock["now"] += 5.0  # a pause: no burst of catch-up samples after it
+    assert bridge.offer(sample()) and not bridge.offer(sample())
+
+
 # ---------------------------------------------------------------------------- against mosquitto
 async def test_telemetry_status_and_events_arrive_as_documented(broker, peer_factory):
     prefix = "test/telemetry"

@@ -130,7 +130,12 @@ class MqttBridge:
             if now < self._next_accept:
                 self.stats.decimated += 1
                 return False
-            self._next_accept = now + self.period
+            # a fixed schedule, not "a period after the last one": a caller that offers on a
+            # timer of its own (the fly watcher, every 50 ms and a bit) then still gets rate_hz
+            # on average, not one sample every two late ticks
+            if now - self._next_accept > self.period:
+                self._next_accept = now  # behind by more than a period (a pause): start afresh
+            self._next_accept += self.period
             record = telemetry_record(sample, self.system_id)
             if len(self._samples) == self._samples.maxlen:
                 self.stats.dropped += 1  # deque(maxlen) pushes the oldest out
