@@ -43,6 +43,14 @@ def test_bad_input_exits_2_before_anything(tmp_path, capsys, argv, fragment):
     assert not log_dir.exists()
 
 
+def test_unreadable_tls_files_exit_2_before_flying(tmp_path, capsys):
+    junk = tmp_path / "ca.pem"
+    junk.write_text("not a certificate")
+    log_dir = tmp_path / "logs"
+    assert main(["fly", "hover", "--mqtt", f"mqtts://127.0.0.1:8883?ca={junk}", "--log-dir", str(log_dir)]) == 2
+    assert "TLS files" in capsys.readouterr().err and not log_dir.exists()
+
+
 def test_bad_mission_file_exits_2(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_text("controller: backstepping\nsegments:\n  - {type: hover, duration: -1}\n")

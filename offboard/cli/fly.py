@@ -9,6 +9,8 @@ hold or land). 2: bad input (mission, arguments, URL), before anything is armed.
 Logs in ``--log-dir``: ``flight.csv`` and ``summary.json`` (offboard.log), ``flight.tlog``
 (every MAVLink packet sent and received), ``vehicle.yaml`` and, for the mock, ``vehicle.log``.
 ``--mqtt URL`` publishes telemetry and events and takes hold/resume/goto/land/abort commands (offboard.mqtt).
+A fleet: ``--vehicles N`` mock vehicles, or ``--connect URL --sysid K`` repeated; every client in
+one event loop, logs in ``--log-dir/vehicle-<sysid>``, exit code the worst vehicle's.
 """
 
 from __future__ import annotations
@@ -96,6 +98,8 @@ def prepare(args):
         raise InputError(f"{mission.source}: faults: are injected by the embedded mock vehicle only; with --connect "
                          "start the vehicle with `quad-offboard vehicle --faults ...` instead")
     mqtt = parse_mqtt_url(args.mqtt) if args.mqtt else None
+    if mqtt is not None:
+        mqtt.tls_context()  # unreadable TLS files are refused now, not when the bridge starts mid-flight
     try:
         controller = make_mission_controller(mission)
     except InputError as error:
@@ -457,7 +461,7 @@ def handler(args) -> int:
     if signing_key_file is not None:
         load_signing_key(signing_key_file)  # a bad key file is refused here, before anything opens
     members = args.members
-    if len(members) > 1:
+    if len(members) > 1 or args.vehicles is not None:  # --vehicles 1 too: the fleet's layout and table
         return _fly_fleet(args, mission, members, mqtt, log_dir, signing_key_file)
     sysid, address = members[0]
     run = VehicleRun(mission, args, address, sysid, log_dir)
