@@ -30,7 +30,9 @@ def _ack(peer: Peer, prefix: str, command_id: str, timeout: float = 20.0) -> dic
             if ack.get("id") == command_id:
                 return ack
         time.sleep(0.02)
-    raise AssertionError(f"no ack for {command_id} within {timeout} s")
+    seen = sorted({t for t, _, _ in list(peer.messages) if t.startswith(prefix)})
+    raise AssertionError(f"no ack for {command_id} within {timeout} s; acks {_decoded(peer, f'{prefix}/command/ack')}, "
+                         f"events {[e.get('event') for e in _decoded(peer, f'{prefix}/events')]}, topics {seen}")
 
 
 def _telemetry_until(peer: Peer, prefix: str, condition, timeout: float, what: str) -> dict:

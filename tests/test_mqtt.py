@@ -472,3 +472,22 @@ async def test_publishing_resumes_within_2_s_of_the_broker_restarting(tmp_path, 
     assert resumed < 2.0, f"telemetry back {resumed:.2f} s after the broker returned"
     assert max(gaps) < 0.25, f"the flight loop was held up {max(gaps) * 1e3:.0f} ms"
     assert bridge.stats.connects == 2
+
+
+async def test_a_late_puback_keeps_the_connection_and_the_ack():
+    """A QoS 1 publish whose PUBACK is late is paho's to deliver: the session stays, the ack
+    counts as handed over; any other error still ends the session."""
+    import aiomqtt
+
+    class SlowClient:
+        def __init__(self, error):
+            self.error = error
+
+        async def publish(self, *args, **kwargs):
+            raise self.error
+
+    bridge = MqttBridge("mqtt://127.0.0.1:1")
+    assert await bridge._publish(SlowClient(aiomqtt.MqttError("Operation timed out")), "t/ack", {"id": "a"}, qos=1)
+    assert bridge.stats.publish_timeouts == 1
+    with pytest.raises(aiomqtt.MqttError):
+        await bridge._publish(SlowClient(aiomqtt.MqttError("Disconnected")), "t/ack", {"id": "a"}, qos=1)

@@ -59,6 +59,7 @@ class BridgeStats:
     published: int = 0  # telemetry messages handed to the broker connection
     events_dropped: int = 0
     publish_errors: int = 0
+    publish_timeouts: int = 0  # QoS 1 messages whose PUBACK took longer than 2 s (still delivered)
     connects: int = 0  # successful connections (more than 1 = reconnects)
     connection_failures: int = 0  # attempts refused, timed out, or connections lost
     commands_received: int = 0
@@ -310,6 +311,12 @@ class MqttBridge:
                 self.stats.last_error = f"publish {topic}: {error}"
                 return False
             raise
+        except aiomqtt.MqttError as error:
+            if "timed out" not in str(error):
+                raise
+            # no PUBACK in time (a loaded machine, a slow broker): the message is paho's now, and
+            # it retransmits it on this connection; tearing the connection down would lose it
+            self.stats.publish_timeouts += 1
         return True
 
     async def _receive(self, client: aiomqtt.Client) -> None:
