@@ -103,3 +103,31 @@ async def test_monitor_shows_every_vehicle_and_commands_them(tmp_path):
         for bridge in bridges:
             await bridge.close()
         broker.stop()
+
+
+async def test_commands_typed_below_the_live_table_reach_the_vehicle(tmp_path):
+    broker = Broker(tmp_path).start()
+    received = []
+    bridge = MqttBridge(broker.url, system_id=4, on_command=lambda c: received.append(c.command))
+    process = None
+    try:
+        bridge.start()
+        await wait_until(lambda: bridge.connected, 10.0, "bridge connected")
+        bridge.offer(sample())
+        process = await asyncio.create_subprocess_exec(*CLI, "monitor", "--mqtt", broker.url,
+                                                       stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE,
+                                                       stderr=asyncio.subprocess.PIPE)
+        process.stdin.write(b"4 jump\n4 hold\n")  # a bad line is reported, the good one sent
+        await process.stdin.drain()
+        await wait_until(lambda: received == ["hold"], 20.0, "the typed hold at the vehicle")
+        process.stdin.write(b"quit\n")
+        await process.stdin.drain()
+        out, err = await asyncio.wait_for(process.communicate(), 10.0)
+        assert process.returncode == 0, err.decode()
+        assert "not sent: command 'jump'" in out.decode()
+    finally:
+        if process is not None and process.returncode is None:
+            process.kill()
+            await process.wait()
+        await bridge.close()
+        broker.stop()

@@ -12,6 +12,7 @@ with ``--send`` was rejected or not answered in ``--timeout``; 2 bad input.
 from __future__ import annotations
 
 import asyncio
+import collections
 import math
 import sys
 import threading
@@ -168,9 +169,13 @@ async def _interactive(view, send, receiver) -> int:
 
     threading.Thread(target=read_stdin, daemon=True, name="monitor stdin").start()
     help_line = "type TARGET COMMAND [X Y Z] + Enter (e.g. '2 hold', 'all land', '1 goto 0 3 2'), 'quit' to leave"
-    footer = help_line
+    notes: collections.deque[str] = collections.deque(maxlen=4)  # what became of the last lines typed
+
+    def footer() -> str:
+        return "\n".join([*notes, help_line])
+
     stdin_open = True
-    with Live(_table(view, footer), console=Console(), refresh_per_second=4) as live:
+    with Live(_table(view, footer()), console=Console(), refresh_per_second=4) as live:
         while not receiver.done():
             try:
                 line = await asyncio.wait_for(lines.get(), 0.25) if stdin_open else None
@@ -183,11 +188,11 @@ async def _interactive(view, send, receiver) -> int:
                     return 0
                 try:
                     ids = await send(line)
-                    footer = f"sent {', '.join(ids)}; {help_line}"
+                    notes.append(f"sent {', '.join(ids)} (its ack: 'last ack' above)")
                 except CommandLineError as error:
-                    footer = f"not sent: {error}; {help_line}"
+                    notes.append(f"not sent: {error}")
             if not stdin_open:
                 await asyncio.sleep(0.25)
-            live.update(_table(view, footer))
+            live.update(_table(view, footer()))
         receiver.result()  # the connection ended: raise why
     return 0
