@@ -1,13 +1,11 @@
-"""The MQTT bridge against a real broker (mosquitto) and third-party peers (paho-mqtt,
-mosquitto_sub, mosquitto_pub): topics, payloads, retained status and last will, commands, and
+"""The MQTT bridge against a real broker (mosquitto, or amqtt where it is missing) and
+third-party peers (paho-mqtt): topics, payloads, retained status and last will, commands, and
 a broker that is down, comes up later or goes away, while offer() keeps returning at once."""
 
 from __future__ import annotations
 
 import asyncio
 import json
-import os
-import shutil
 import signal
 import socket
 import subprocess
@@ -21,128 +19,21 @@ import pytest
 from offboard.errors import InputError
 from offboard.model.state import State
 from offboard.mqtt import (
-    COMMANDS, TELEMETRY_FIELDS, MqttAddress, MqttBridge, RemoteCommand, TelemetrySample, parse_command,
+    COMMANDS, SCHEMA_VERSION, TELEMETRY_FIELDS, MqttAddress, MqttBridge, RemoteCommand, TelemetrySample, parse_command,
     parse_mqtt_url,
 )
 from offboard.trajectory.base import ReferencePoint
+from mqtt_brokers import Broker, Peer, publish_once, read_retained
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.timeout(30)  # every wait below is bounded; this is the backstop
 
 
-def _find(tool: str) -> str | None:
-    return shutil.which(tool) or next(
-        (str(p) for p in (Path("/usr/sbin") / tool, Path("/usr/local/sbin") / tool) if p.exists()), None)
-
-
-MOSQUITTO = _find("mosquitto")
-MOSQUITTO_SUB = _find("mosquitto_sub")
-MOSQUITTO_PUB = _find("mosquitto_pub")
-
-
-def _need_tools() -> None:
-    missing = [name for name, path in (("mosquitto", MOSQUITTO), ("mosquitto_sub", MOSQUITTO_SUB),
-                                        ("mosquitto_pub", MOSQUITTO_PUB)) if path is None]
-    if not missing:
-        return
-    message = (f"{', '.join(missing)} not found on PATH or in /usr/sbin: install them with "
-               f"`apt-get install -y mosquitto mosquitto-clients`")
-    if os.environ.get("CI"):
-        pytest.fail(message)
-    pytest.skip(message)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Broker:
-    """A private mosquitto on 127.0.0.1:port, started and stopped by the test."""
-
-    def __init__(self, directory: Path, port: int | None = None):
-        self.port = port or free_port()
-        self.directory = directory
-        self.config = directory / f"mosquitto-{self.port}.conf"
-        self.config.write_text(f"listener {self.port} 127.0.0.1\nallow_anonymous true\npersistence false\n")
-        self.process: subprocess.Popen | None = None
-        self.url = f"mqtt://127.0.0.1:{self.port}"
-
-    def start(self, timeout: float = 5.0) -> "Broker":
-        self.process = subprocess.Popen([MOSQUITTO, "-c", str(self.config)], stdout=subprocess.DEVNULL,
-                                        stderr=open(self.directory / f"mosquitto-{self.port}.log", "ab"),
-                                        stdin=subprocess.DEVNULL)
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.process.poll() is not None:
-                raise RuntimeError(f"mosquitto exited with {self.process.returncode}: "
-                                   f"{(self.directory / f'mosquitto-{self.port}.log').read_text()[-400:]}")
-            try:
-                socket.create_connection(("127.0.0.1", self.port), timeout=0.2).close()
-                return self
-            except OSError:
-                time.sleep(0.02)
-        self.stop()
-        raise RuntimeError(f"mosquitto did not listen on {self.port} within {timeout} s")
-
-    def stop(self) -> None:
-        if self.process is not None and self.process.poll() is None:
-            self.process.kill()
-            self.process.wait(timeout=5)
-        self.process = None
-
-
 @pytest.fixture
 def broker(tmp_path):
-    _need_tools()
     b = Broker(tmp_path).start()
     yield b
     b.stop()
-
-
-class Peer:
-    """A paho-mqtt client in its own thread: what any third-party subscriber would see."""
-
-    def __init__(self, port: int, topic: str):
-        import paho.mqtt.client as paho
-
-        self.messages: list[tuple[str, bytes, bool]] = []
-        self._cond = threading.Condition()
-        self.client = paho.Client(paho.CallbackAPIVersion.VERSION2)
-        subscribed = threading.Event()
-        self.client.on_connect = lambda c, u, f, rc, p: c.subscribe(topic, qos=1)
-        self.client.on_subscribe = lambda *a: subscribed.set()
-        self.client.on_message = self._on_message
-        self.client.connect("127.0.0.1", port)
-        self.client.loop_start()
-        assert subscribed.wait(5.0), "peer could not subscribe"
-
-    def _on_message(self, client, userdata, message):
-        with self._cond:
-            self.messages.append((message.topic, message.payload, bool(message.retain)))
-            self._cond.notify_all()
-
-    def on(self, topic: str) -> list:
-        with self._cond:
-            return [json.loads(p) if p[:1] in (b"{", b"[") else p.decode() for t, p, _ in self.messages if t == topic]
-
-    async def wait(self, topic: str, count: int = 1, timeout: float = 5.0) -> list:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            got = self.on(topic)
-            if len(got) >= count:
-                return got
-            await asyncio.sleep(0.01)
-        raise AssertionError(f"{topic}: {len(self.on(topic))} of {count} messages within {timeout} s; "
-                             f"seen topics {sorted({t for t, _, _ in self.messages})}")
-
-    def publish(self, topic: str, payload) -> None:
-        self.client.publish(topic, payload, qos=1).wait_for_publish(5.0)
-
-    def close(self) -> None:
-        self.client.disconnect()  # first: the network thread then ends at once
-        self.client.loop_stop()
 
 
 @pytest.fixture
@@ -187,26 +78,59 @@ async def wait_until(condition, timeout: float, what: str) -> None:
 
 # ---------------------------------------------------------------------------- pure parts
 def test_url_forms_and_bad_urls_name_the_url():
-    assert parse_mqtt_url("mqtt://127.0.0.1:1884") == MqttAddress("127.0.0.1", 1884, None)
-    assert parse_mqtt_url("mqtt://broker.local") == MqttAddress("broker.local", 1883, None)
-    assert parse_mqtt_url("mqtt://[::1]:2000/lab/quad7") == MqttAddress("::1", 2000, "lab/quad7")
-    for bad, why in [("127.0.0.1:1883", "expected mqtt://"), ("mqtts://h:1", "unsupported scheme"),
+    env: dict = {}
+    assert parse_mqtt_url("mqtt://127.0.0.1:1884", env) == MqttAddress("127.0.0.1", 1884, None)
+    assert parse_mqtt_url("mqtt://broker.local", env) == MqttAddress("broker.local", 1883, None)
+    assert parse_mqtt_url("mqtt://[::1]:2000/lab/quad7", env) == MqttAddress("::1", 2000, "lab/quad7")
+    for bad, why in [("127.0.0.1:1883", "expected mqtt://"), ("ws://h:1", "unsupported scheme"),
                      ("mqtt://:1883", "no host"), ("mqtt://h:abc", "not a number"), ("mqtt://h:70000", "out of range"),
                      ("mqtt://h:1/a/#", "wildcards"), ("mqtt://::1:5", "brackets")]:
         with pytest.raises(InputError, match=why) as info:
-            parse_mqtt_url(bad)
+            parse_mqtt_url(bad, env)
         assert repr(bad) in str(info.value)
     with pytest.raises(InputError, match="prefix"):
         MqttBridge("mqtt://127.0.0.1:1", prefix="a/+/b")
 
 
+def test_credentials_and_tls_files_from_the_url_or_the_environment(tmp_path):
+    ca = tmp_path / "ca.pem"
+    ca.write_text("not read until connecting")
+    url = f"mqtts://pilot:s%40cret@broker.lab/fleet?ca={ca}"
+    address = parse_mqtt_url(url, {})
+    assert (address.tls, address.port, address.username, address.password, address.ca_file, address.root) == \
+        (True, 8883, "pilot", "s@cret", str(ca), "fleet")
+    assert "s@cret" not in str(address) and "s@cret" not in repr(address)
+    env = {"QUAD_OFFBOARD_MQTT_USERNAME": "ops", "QUAD_OFFBOARD_MQTT_PASSWORD": "pw",
+           "QUAD_OFFBOARD_MQTT_CA": str(ca)}
+    from_env = parse_mqtt_url("mqtts://broker.lab:9000", env)
+    assert (from_env.username, from_env.password, from_env.ca_file, from_env.port) == ("ops", "pw", str(ca), 9000)
+    assert parse_mqtt_url("mqtt://u:url@h", env).password == "url"  # the URL wins
+    for bad, why in [(f"mqtt://h?ca={ca}", "need mqtts://"), ("mqtts://h?ca=/no/such/ca.pem", "does not exist"),
+                     (f"mqtts://h?pin={ca}", "unknown query key 'pin'"), (f"mqtts://h?key={ca}", "needs its certificate"),
+                     ("mqtt://:hunter2@h", "empty user name")]:
+        with pytest.raises(InputError, match=why) as info:
+            parse_mqtt_url(bad, {})
+        assert "hunter2" not in str(info.value)
+    with pytest.raises(InputError, match="without a user name"):
+        parse_mqtt_url("mqtt://h", {"QUAD_OFFBOARD_MQTT_PASSWORD": "pw"})
+
+
 def test_command_validation_names_the_field():
     assert parse_command(b'{"command": "land", "id": "7"}').command == "land"
+    goto = parse_command(b'{"command": "goto", "position": [1, -2.5, 3], "sysid": 4, "schema": 2}')
+    assert (goto.command, goto.position, goto.sysid) == ("goto", (1.0, -2.5, 3.0), 4)
     for payload, fragment in [(b"not json", "not JSON"), (b"[1]", "JSON list"), (b"{}", "'command': missing"),
                               (b'{"command": "flip"}', "'command'"), (b'{"command": 3}', "'command'"),
                               (b'{"command": "hold", "speed": 2}', "'speed': unknown field"),
                               (b'{"command": "hold", "id": 5}', "'id'"), (b"\xff\xfe", "not JSON"),
-                              (b'{"command": "hold", "id": "' + b"x" * 5000 + b'"}', "exceeds")]:
+                              (b'{"command": "hold", "id": "' + b"x" * 5000 + b'"}', "exceeds"),
+                              (b'{"command": "goto"}', "'position': missing"),
+                              (b'{"command": "goto", "position": [1, 2]}', "'position.2': missing"),
+                              (b'{"command": "goto", "position": [1, 2, 1e6]}', "'position': 1000000.0 is not"),
+                              (b'{"command": "goto", "position": [1, 2, "3"]}', "'position"),
+                              (b'{"command": "hold", "position": [1, 2, 3]}', "only goto"),
+                              (b'{"command": "hold", "schema": 1}', "'schema': version 1"),
+                              (b'{"command": "hold", "sysid": 0}', "'sysid'")]:
         with pytest.raises(ValueError, match=fragment):
             parse_command(payload)
 
@@ -241,6 +165,28 @@ def test_rate_limit_decimates_in_wall_time():
     assert not bridge.wants_sample()  # just took one: the next is due in 50 ms
 
 
+def test_rate_limit_keeps_the_rate_when_offers_come_on_a_late_timer(monkeypatch):
+    """The fly watcher offers every 50 ms and a bit; 60 s of it at 10 Hz must give 600 samples
+    (5 % is the target), not one per two late ticks (545)."""
+    import offboard.mqtt.bridge as bridge_module
+
+    clock = {"now": 1000.0}
+
+    class FakeTime:  # the bridge module's clock only
+        monotonic = staticmethod(lambda: clock["now"])
+        time = staticmethod(time.time)
+
+    monkeypatch.setattr(bridge_module, "time", FakeTime)
+    bridge = MqttBridge("mqtt://127.0.0.1:1", rate_hz=10.0, queue_size=10000)
+    accepted = 0
+    while clock["now"] < 1060.0:
+        accepted += bridge.offer(sample())
+        clock["now"] += 0.055
+    assert 594 <= accepted <= 606, accepted
+    clock["now"] += 5.0  # a pause: no burst of catch-up samples after it
+    assert bridge.offer(sample()) and not bridge.offer(sample())
+
+
 # ---------------------------------------------------------------------------- against mosquitto
 async def test_telemetry_status_and_events_arrive_as_documented(broker, peer_factory):
     prefix = "test/telemetry"
@@ -258,7 +204,7 @@ async def test_telemetry_status_and_events_arrive_as_documented(broker, peer_fac
     assert peer.on(f"{prefix}/status")[0] == "online"
     first = got[0]
     assert tuple(first) == TELEMETRY_FIELDS
-    assert first["schema"] == 1 and first["seq"] == 1 and first["dropped"] == 0
+    assert first["schema"] == SCHEMA_VERSION and first["seq"] == 1 and first["dropped"] == 0
     assert (first["x"], first["y"], first["z"], first["yaw"], first["r"]) == (1.0, -2.0, 3.0, 1.5, 0.6)
     assert (first["x_ref"], first["yaw_ref"], first["segment"], first["mode"]) == (1.1, 1.4, "circle", "OFFBOARD")
     assert first["armed"] is True and first["missed_deadlines"] == 2
@@ -290,11 +236,8 @@ def test_retained_status_and_last_will_on_abrupt_death(broker, tmp_path):
         threading.Thread(target=lambda: (child.stdout.readline(), ready.set()), daemon=True).start()
         assert ready.wait(10.0), "bridge process did not connect"
 
-        def retained() -> str:
-            # a late subscriber gets the retained status at once (-C 1: one message, -W: bounded)
-            out = subprocess.run([MOSQUITTO_SUB, "-h", "127.0.0.1", "-p", str(broker.port), "-t",
-                                  f"{prefix}/status", "-C", "1", "-W", "3"], capture_output=True, text=True, timeout=5)
-            return out.stdout.strip()
+        def retained() -> str:  # what a late subscriber gets at once
+            return read_retained(broker.port, f"{prefix}/status")
 
         assert retained() == "online"
         child.send_signal(signal.SIGKILL)  # no DISCONNECT: the broker must publish the will
@@ -321,19 +264,18 @@ async def test_valid_command_reaches_the_callback_and_is_acked(broker, peer_fact
         return "nothing is held" if cmd.command == "resume" else None
 
     # a retained command left on the broker from an earlier session must not fly this one
-    subprocess.run([MOSQUITTO_PUB, "-h", "127.0.0.1", "-p", str(broker.port), "-q", "1", "-r", "-t",
-                    f"{prefix}/command", "-m", '{"command": "land", "id": "stale"}'], check=True, timeout=5)
+    publish_once(broker.port, f"{prefix}/command", '{"command": "land", "id": "stale"}', retain=True)
     async with MqttBridge(broker.url, prefix=prefix, on_command=on_command) as bridge:
         acks = await peer.wait(f"{prefix}/command/ack")  # the retained one, refused on subscription
-        subprocess.run([MOSQUITTO_PUB, "-h", "127.0.0.1", "-p", str(broker.port), "-q", "1", "-t", f"{prefix}/command",
-                        "-m", '{"command": "land", "id": "abc"}'], check=True, timeout=5)
+        publish_once(broker.port, f"{prefix}/command", '{"command": "land", "id": "abc"}')
         acks = await peer.wait(f"{prefix}/command/ack", count=2)
         peer.publish(f"{prefix}/command", b'{"command": "resume"}')
         acks = await peer.wait(f"{prefix}/command/ack", count=3)
-    assert acks[0]["id"] == "stale" and acks[0]["ok"] is False and "retained" in acks[0]["error"]
+    assert acks[0]["id"] == "stale" and acks[0]["result"] == "rejected" and "retained" in acks[0]["reason"]
     assert [(c.command, c.id) for c in received] == [("land", "abc"), ("resume", None)]
-    assert acks[1] == {"id": "abc", "command": "land", "ok": True, "error": None}
-    assert acks[2]["ok"] is False and "nothing is held" in acks[2]["error"]
+    assert acks[1] == {"schema": SCHEMA_VERSION, "sysid": 1, "id": "abc", "command": "land", "result": "accepted",
+                       "reason": None}
+    assert acks[2]["result"] == "rejected" and "nothing is held" in acks[2]["reason"]
     assert bridge.stats.commands_accepted == 1 and bridge.stats.commands_rejected == 2
 
 
@@ -358,16 +300,34 @@ async def test_malformed_commands_are_acked_counted_and_survived(broker, peer_fa
         peer.publish(f"{prefix}/command", b'{"command": "abort"}')  # and the bridge still listens
         acks = await peer.wait(f"{prefix}/command/ack", count=len(bad) + 2)
         assert bridge.connected
-    assert all(a["ok"] is False for a in acks[:len(bad) + 1]), acks
-    assert "not JSON" in acks[0]["error"]
-    assert "'command'" in acks[1]["error"] and acks[1]["id"] == "t1"
-    assert "'command': missing" in acks[2]["error"]
-    assert "'alt': unknown field" in acks[3]["error"]
-    assert "JSON list" in acks[4]["error"]
-    assert "handler failed" in acks[len(bad)]["error"]
-    assert acks[-1] == {"id": None, "command": "abort", "ok": True, "error": None}
+    assert all(a["result"] == "rejected" for a in acks[:len(bad) + 1]), acks
+    assert "not JSON" in acks[0]["reason"]
+    assert "'command'" in acks[1]["reason"] and acks[1]["id"] == "t1"
+    assert "'command': missing" in acks[2]["reason"]
+    assert "'alt': unknown field" in acks[3]["reason"]
+    assert "JSON list" in acks[4]["reason"]
+    assert "handler failed" in acks[len(bad)]["reason"]
+    assert acks[-1]["result"] == "accepted" and acks[-1]["command"] == "abort" and acks[-1]["id"] is None
     assert calls == ["hold", "abort"]
     assert bridge.stats.commands_rejected == len(bad) + 1 and bridge.stats.commands_accepted == 1
+
+
+async def test_commands_for_another_sysid_are_ignored_not_acked(broker, peer_factory):
+    peer = peer_factory(broker.port, "quad-offboard/+/command/ack")
+    seen: list[RemoteCommand] = []
+    async with MqttBridge(broker.url, system_id=3, on_command=lambda c: seen.append(c)) as bridge:
+        assert bridge.topic_command == "quad-offboard/3/command"
+        await wait_until(lambda: bridge.connected, 5.0, "connected")
+        await asyncio.sleep(0.05)
+        peer.publish("quad-offboard/3/command", b'{"command": "hold", "id": "other", "sysid": 4}')
+        peer.publish("quad-offboard/3/command", b'{"command": "warp", "sysid": 4}')  # invalid, still not ours
+        peer.publish("quad-offboard/4/command", b'{"command": "land", "id": "elsewhere"}')
+        peer.publish("quad-offboard/3/command", b'{"command": "hold", "id": "mine", "sysid": 3}')
+        acks = await peer.wait("quad-offboard/3/command/ack")
+        await asyncio.sleep(0.2)
+    assert [a["id"] for a in peer.on("quad-offboard/3/command/ack")] == ["mine"]
+    assert acks[0]["sysid"] == 3 and acks[0]["result"] == "accepted"
+    assert [c.id for c in seen] == ["mine"] and bridge.stats.commands_ignored == 2
 
 
 async def test_without_callback_commands_wait_for_poll(broker, peer_factory):
@@ -385,7 +345,6 @@ async def test_without_callback_commands_wait_for_poll(broker, peer_factory):
 
 
 async def test_broker_down_at_start_then_up_then_lost_and_back(tmp_path, peer_factory):
-    _need_tools()
     late = Broker(tmp_path)  # a port nobody listens on yet
     prefix = "test/late"
     bridge = MqttBridge(late.url, prefix=prefix, rate_hz=50.0, backoff_initial=0.05, backoff_max=0.3)
@@ -446,3 +405,89 @@ async def test_a_silent_broker_stalls_neither_the_loop_nor_close():
         start = time.monotonic()
         await bridge.close()
         assert time.monotonic() - start < 1.5
+
+
+async def test_acks_are_never_dropped_while_telemetry_is(broker, peer_factory):
+    """Acks wait for the broker however many there are; telemetry keeps only the newest samples."""
+    prefix = "test/acks"
+    late = Broker(broker.directory)  # not started yet: the bridge queues
+    bridge = MqttBridge(late.url, prefix=prefix, rate_hz=1e9, queue_size=5, on_command=lambda c: None,
+                        backoff_initial=0.05)
+    try:
+        async with bridge:
+            for i in range(120):
+                bridge._handle_command(f'{{"command": "hold", "id": "c{i}"}}'.encode())
+                bridge.offer(sample(t=float(i)))
+            assert bridge.stats.dropped == 115 and len(bridge._acks) == 120
+            late.start()
+            peer = peer_factory(late.port, f"{prefix}/#")
+            await wait_until(lambda: bridge.connected, 5.0, "connected")
+            acks = await peer.wait(f"{prefix}/command/ack", count=120)
+            await asyncio.sleep(0.1)
+    finally:
+        late.stop()
+    assert [a["id"] for a in acks] == [f"c{i}" for i in range(120)]
+    telemetry = peer.on(f"{prefix}/telemetry")
+    assert [m["t"] for m in telemetry][-5:] == [115.0, 116.0, 117.0, 118.0, 119.0]
+
+
+async def test_publishing_resumes_within_2_s_of_the_broker_restarting(tmp_path, peer_factory):
+    """The broker is killed for longer than the longest backoff, then comes back on its port."""
+    prefix = "test/restart"
+    restarting = Broker(tmp_path).start()
+    bridge = MqttBridge(restarting.url, prefix=prefix, rate_hz=20.0)
+    gaps: list[float] = []
+    stop = asyncio.Event()
+
+    async def flight_loop():  # a 250 Hz loop that offers every step and must never be held up
+        last = time.perf_counter()
+        while not stop.is_set():
+            await asyncio.sleep(0.004)
+            now = time.perf_counter()
+            gaps.append(now - last)
+            last = now
+            bridge.offer(sample(t=now))
+
+    try:
+        async with bridge:
+            loop_task = asyncio.get_running_loop().create_task(flight_loop())
+            await wait_until(lambda: bridge.connected, 5.0, "connected")
+            restarting.stop()
+            await wait_until(lambda: not bridge.connected, 3.0, "the lost connection noticed")
+            await asyncio.sleep(2.5)  # well past the backoff's cap
+            # the test's own blocking calls run in threads: the gaps measured are the bridge's alone
+            await asyncio.to_thread(restarting.start)
+            back = time.perf_counter()
+            peer = await asyncio.to_thread(peer_factory, restarting.port, f"{prefix}/telemetry")
+            fresh = []
+            while not fresh and time.perf_counter() - back < 5.0:
+                fresh = [m for m in peer.on(f"{prefix}/telemetry") if m["t"] > back]
+                await asyncio.sleep(0.01)
+            resumed = time.perf_counter() - back
+            stop.set()
+            await loop_task
+    finally:
+        restarting.stop()
+    assert fresh, "no telemetry within 5 s of the broker's return"
+    assert resumed < 2.0, f"telemetry back {resumed:.2f} s after the broker returned"
+    assert max(gaps) < 0.25, f"the flight loop was held up {max(gaps) * 1e3:.0f} ms"
+    assert bridge.stats.connects == 2
+
+
+async def test_a_late_puback_keeps_the_connection_and_the_ack():
+    """A QoS 1 publish whose PUBACK is late is paho's to deliver: the session stays, the ack
+    counts as handed over; any other error still ends the session."""
+    import aiomqtt
+
+    class SlowClient:
+        def __init__(self, error):
+            self.error = error
+
+        async def publish(self, *args, **kwargs):
+            raise self.error
+
+    bridge = MqttBridge("mqtt://127.0.0.1:1")
+    assert await bridge._publish(SlowClient(aiomqtt.MqttError("Operation timed out")), "t/ack", {"id": "a"}, qos=1)
+    assert bridge.stats.publish_timeouts == 1
+    with pytest.raises(aiomqtt.MqttError):
+        await bridge._publish(SlowClient(aiomqtt.MqttError("Disconnected")), "t/ack", {"id": "a"}, qos=1)

@@ -55,6 +55,8 @@ class VehicleConfig:
             from offboard.link.url import parse_serial_device
 
             parse_serial_device(self.serial, f"--serial {self.serial}")
+        if not (isinstance(self.system_id, int) and 1 <= self.system_id <= 250):
+            raise InputError(f"--sysid {self.system_id!r}: a MAVLink system id in 1..250")
         if self.require_signing and self.signing_key is None:
             raise InputError("--require-signing needs --signing-key FILE")
         return self
