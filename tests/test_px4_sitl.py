@@ -29,7 +29,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from offboard import sitl
 from offboard.link.px4 import mode_name
 
-SPEED = 4.0  # PX4 lockstep speed factor: vehicle seconds per wall second
+SPEED = 3.0  # PX4 lockstep speed factor: vehicle seconds per wall second (4 with two workers starved a client once)
 NICENESS = 10  # PX4 yields the CPU to the client, as an autopilot on its own processor would
 CLI = [sys.executable, "-m", "offboard.cli"]
 MISSIONS = ("hover", "step", "circle", "figure8", "waypoints")

@@ -64,6 +64,7 @@ def test_the_telemetry_rate_is_the_law_rate():
     assert (t[2] - t[1]) == pytest.approx(0.008)
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(200)
 def test_simulate_predicts_fly_through_the_mock(tmp_path):
     # one pair here (a real-time flight over UDP costs ~25 s; faster, a loaded machine starves the
