@@ -224,3 +224,16 @@ def test_a_lead_in_after_a_move_stays_between_its_ends(tmp_path):
     assert lead_in.bounds.low == pytest.approx((0.0, 0.0, 2.0), abs=1e-6)
     assert lead_in.bounds.high == pytest.approx((105.0, 0.0, 2.0), abs=1e-6)
     assert lead_in.bounds.speed <= 3.0 * 1.0001
+
+
+def test_a_lead_in_no_polynomial_flies_within_the_limits_is_refused_with_what_it_asks(tmp_path, capsys):
+    # entering this figure-8 from a hover at its own start point asks for 3.3 m/s^2 at best
+    path = _write(tmp_path, "takeoff_altitude: 1.0\nsegments:\n  - {type: hover, duration: 0.2}\n"
+                            "  - {type: figure8, center: [0, 0, 1], amplitude_x: 1.2, amplitude_y: 0.6, period: 5.0}\n")
+    err = _refused(capsys, tmp_path, path, "check")
+    assert "segments[1] (figure8)" in err and "the gentlest asks for 3.32 m/s^2" in err
+    assert "limits.max_acceleration" in err
+    assert main(["simulate", str(path), "--log-dir", str(tmp_path / "sim")]) == 2  # simulate refuses it too
+    assert "the gentlest asks for" in capsys.readouterr().err
+    relaxed = _write(tmp_path, path.read_text() + "limits: {max_acceleration: 3.5}\n", "relaxed.yaml")
+    assert main(["check", str(relaxed)]) == 0

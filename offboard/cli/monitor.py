@@ -67,6 +67,7 @@ async def _monitor(args, address) -> int:
 
     import aiomqtt
 
+    from offboard.mqtt.bridge import cancel_receiver
     from offboard.mqtt.fleet_view import FleetView
 
     view = FleetView(address.root)
@@ -99,11 +100,7 @@ async def _monitor(args, address) -> int:
                 return 0
             return await _interactive(view, send, receiver)
         finally:
-            receiver.cancel()
-            try:
-                await receiver
-            except (asyncio.CancelledError, aiomqtt.MqttError):
-                pass
+            await cancel_receiver(receiver)
 
 
 def _acks_by_id(view) -> dict[str, dict]:

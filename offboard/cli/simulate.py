@@ -64,7 +64,7 @@ def _format_rows(summary: dict) -> list[tuple[str, str, str, str]]:
 
 
 def run(args) -> int:
-    from missions import load_mission
+    from missions import check_mission, load_mission
     from offboard.model.params import load_params
     from offboard.model.estimator import load_estimator
     from offboard.model.wind import WindField, parse_wind
@@ -76,6 +76,7 @@ def run(args) -> int:
                                   gains=mission.gains if args.controller == mission.controller else {})
     if args.vehicle:
         mission = mission.replace(vehicle=load_params(args.vehicle), vehicle_name=args.vehicle)
+    check_mission(mission)  # what fly would refuse is not simulated either
     wind = None
     if args.wind or args.turbulence:
         spec = parse_wind(args.wind, args.turbulence, mission.wind)

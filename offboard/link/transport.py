@@ -157,6 +157,14 @@ class MavlinkLink:
     def closed(self) -> bool:
         return self._sock is None
 
+    def _pack(self, message) -> bytes:
+        """One frame of ``message``: signed when signing is on, the sequence number advanced."""
+        if self.signing is not None:
+            self.signing.before_send(self._packer)
+        packet = message.pack(self._packer)
+        self._packer.seq = (self._packer.seq + 1) % 256
+        return packet
+
     def send(self, message) -> bool:
         """Pack and send one message to the peer; False if there is no peer or the send failed."""
         if self._sock is None:
@@ -164,10 +172,7 @@ class MavlinkLink:
         if self.peer is None:
             self.stats.unsent_no_peer += 1
             return False
-        if self.signing is not None:
-            self.signing.before_send(self._packer)
-        packet = message.pack(self._packer)
-        self._packer.seq = (self._packer.seq + 1) % 256
+        packet = self._pack(message)
         try:
             self._sock.sendto(packet, self.peer)
         except OSError:  # BlockingIOError (full buffer), ECONNREFUSED from an earlier ICMP ...
@@ -440,10 +445,7 @@ class StreamLink(MavlinkLink):
         if self._channel is None:
             self.stats.unsent_no_peer += 1
             return False
-        if self.signing is not None:
-            self.signing.before_send(self._packer)
-        packet = message.pack(self._packer)
-        self._packer.seq = (self._packer.seq + 1) % 256
+        packet = self._pack(message)
         if not self._queue.offer(packet):
             self.stats.dropped_full += 1
             return False

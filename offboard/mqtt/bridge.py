@@ -36,6 +36,17 @@ from offboard.mqtt.schema import (
     readable_id, telemetry_record,
 )
 
+
+async def cancel_receiver(task: asyncio.Task) -> None:
+    """Stop a task reading a broker connection and wait for it: its cancellation, or the
+    connection's own error as it goes, is the expected end."""
+    task.cancel()
+    try:
+        await task
+    except (asyncio.CancelledError, aiomqtt.MqttError):
+        pass
+
+
 log = logging.getLogger("offboard.mqtt")
 
 
@@ -263,11 +274,7 @@ class MqttBridge:
             try:
                 await self._publish_loop(client, receiver)
             finally:
-                receiver.cancel()
-                try:
-                    await receiver
-                except (asyncio.CancelledError, aiomqtt.MqttError):
-                    pass
+                await cancel_receiver(receiver)
             if self._closing:  # a clean goodbye: the will is not sent on DISCONNECT
                 await client.publish(self.topic_status, b"offline", qos=1, retain=True, timeout=0.5)
 
