@@ -140,8 +140,7 @@ class _Builder:
             turns = round((end.yaw - start.yaw) / math.tau)
             if turns:
                 start = dataclasses.replace(start, yaw=start.yaw + turns * math.tau)
-        transition = fit_transition(end, start, limits.max_speed, limits.max_acceleration, min_duration=1.0,
-                                    within_limits=True)
+        transition = fit_transition(end, start, limits.max_speed, limits.max_acceleration, min_duration=1.0)
         self.append(f"{name}_lead_in", transition, f"{self.key} lead-in")
         return transition.at(transition.duration)
 
@@ -209,8 +208,7 @@ def build_pieces(mission: Mission, start_position: Vec3, start_yaw: float) -> tu
         land = mission.land
         land_pieces = []
         if not _is_at_rest(end):
-            stop = fit_transition(end, lambda T: stop_point(end, T), limits.max_speed, limits.max_acceleration, 1.0,
-                                  within_limits=True)
+            stop = fit_transition(end, lambda T: stop_point(end, T), limits.max_speed, limits.max_acceleration, 1.0)
             land_pieces.append(stop)
             end = stop.at(stop.duration)
         x, y, z = end.position

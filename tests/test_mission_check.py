@@ -226,14 +226,10 @@ def test_a_lead_in_after_a_move_stays_between_its_ends(tmp_path):
     assert lead_in.bounds.speed <= 3.0 * 1.0001
 
 
-def test_a_lead_in_no_polynomial_flies_within_the_limits_is_refused_with_what_it_asks(tmp_path, capsys):
-    # entering this figure-8 from a hover at its own start point asks for 3.3 m/s^2 at best
+def test_a_mission_fly_refuses_is_not_simulated_either(tmp_path, capsys):
+    # no lead-in enters this figure-8 from a hover at its own start within 3 m/s^2
     path = _write(tmp_path, "takeoff_altitude: 1.0\nsegments:\n  - {type: hover, duration: 0.2}\n"
                             "  - {type: figure8, center: [0, 0, 1], amplitude_x: 1.2, amplitude_y: 0.6, period: 5.0}\n")
-    err = _refused(capsys, tmp_path, path, "check")
-    assert "segments[1] (figure8)" in err and "the gentlest asks for 3.32 m/s^2" in err
-    assert "limits.max_acceleration" in err
-    assert main(["simulate", str(path), "--log-dir", str(tmp_path / "sim")]) == 2  # simulate refuses it too
-    assert "the gentlest asks for" in capsys.readouterr().err
-    relaxed = _write(tmp_path, path.read_text() + "limits: {max_acceleration: 3.5}\n", "relaxed.yaml")
-    assert main(["check", str(relaxed)]) == 0
+    assert "segments[1] (figure8)" in _refused(capsys, tmp_path, path, "check")
+    assert main(["simulate", str(path), "--log-dir", str(tmp_path / "sim")]) == 2
+    assert "segments[1] (figure8)" in capsys.readouterr().err and not (tmp_path / "sim").exists()

@@ -119,32 +119,19 @@ def fit_transition(
     max_acceleration: float,
     min_duration: float = 0.5,
     max_duration: float = 120.0,
-    within_limits: bool = False,
 ) -> Transition:
     """The shortest transition (15 % steps from ``min_duration``) within the limits.
 
     ``end`` may depend on the duration (``stop_point``). The speed limit is raised to the end
     states' own speeds, so a path that starts faster than the limit can still be entered.
-    None within ``max_duration``: the ``max_duration`` one, or with ``within_limits`` a
-    ValueError that says what the gentlest one tried asks for (a longer polynomial between
-    two moving states is not gentler: it swings out further).
     """
     speed_limit = max(max_speed, math.hypot(*start.velocity), 1.0e-9)
     duration = min_duration
-    gentlest = math.inf
     while True:
         target = end(duration) if callable(end) else end
         limit = max(speed_limit, math.hypot(*target.velocity)) * 1.0001
         transition = Transition(start, target, duration)
         speed, acceleration = transition.peaks()
-        if speed <= limit and acceleration <= max_acceleration:
-            return transition
-        if speed <= limit:
-            gentlest = min(gentlest, acceleration)
-        if duration >= max_duration:
-            if within_limits:
-                raise ValueError(f"no transition within {max_speed:g} m/s and {max_acceleration:g} m/s^2 "
-                                 f"(limits.max_speed, limits.max_acceleration): the gentlest asks for "
-                                 f"{gentlest:.2f} m/s^2")
+        if (speed <= limit and acceleration <= max_acceleration) or duration >= max_duration:
             return transition
         duration *= 1.15
