@@ -126,6 +126,12 @@ def test_the_growth_watch_rests_while_the_landing_crawl_may_meet_the_ground():
     assert any(r and "grew for" in r for r in tripped)
     assert all(crawling.check(k * 0.01, State(z=0.0), ref_at(k * 0.01), grows(k * 0.01), contact_expected=True)
                is None for k in range(300))
+    # V growing within a tenth of the tracking limit is an integral taking up a steady
+    # disturbance, not a loss of control: not watched
+    held = _monitor()
+    near = [held.check(k * 0.01, State(z=0.0), ReferencePoint(position=(0.0, 0.0, 0.05)), grows(k * 0.01))
+            for k in range(300)]
+    assert all(r is None for r in near)
     # the tracking limit still holds in the crawl
     reason = crawling.check(5.0, State(z=0.0), ReferencePoint(position=(0.0, 0.0, -1.2)), grows(5.0),
                             contact_expected=True)

@@ -181,8 +181,10 @@ def _modes_requested(vehicle) -> list[tuple[int, int]]:
 
 async def test_sequence_then_lyapunov_growth_trips_hold():
     """A vehicle that never climbs: connect, configure, stream, OFFBOARD (retried), arm, then the
-    law's Lyapunov function grows without pause and the stability monitor hands it to hold."""
-    client, vehicle, outcome = await _fly()
+    law's Lyapunov function grows without pause and the stability monitor hands it to hold (its
+    watch starts once the error passes a tenth of the tracking limit: 1 s of growth from there
+    comes before the 1 m limit)."""
+    client, vehicle, outcome = await _fly(limits={"lyapunov_growth_time": 1.0})
     assert isinstance(outcome, FlightAborted) and "Lyapunov function grew for" in str(outcome)
     assert client.result.phase is Phase.ABORTED and "AUTO.LOITER" in client.result.abort_action
     requests = vehicle.commands(mavlink.MAV_CMD_REQUEST_MESSAGE)

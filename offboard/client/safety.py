@@ -107,12 +107,14 @@ class SafetyMonitor:
     Tilt trips when it stays beyond the limit for ``tilt_persistence`` seconds, or at once when
     it is ``tilt_margin`` beyond it: a law that saturates its tilt at the mission's limit (the
     laws' default bound is 35 deg, the same as the mission's) makes the vehicle graze the
-    limit for a few milliseconds, which is not a reason to abort.
+    limit for a few milliseconds, which is not a reason to abort. The Lyapunov growth is watched
+    only while the position error is above a tenth of the tracking limit.
     """
 
     def __init__(self, limits: SafetyLimits, tilt_persistence: float = 0.1, tilt_margin: float = math.radians(10.0)):
         self.limits = limits
         self.lyapunov = LyapunovGrowthMonitor(growth_time=limits.lyapunov_growth_time)
+        self.growth_min_error = 0.1 * limits.max_position_error  # [m] below it V's growth is not watched
         self.tilt_persistence = tilt_persistence
         self.tilt_margin = tilt_margin
         self._tilt_since: float | None = None
@@ -151,7 +153,9 @@ class SafetyMonitor:
             self._tilt_since = None
         if command is None:
             return None
-        if contact_expected:
+        if contact_expected or error < self.growth_min_error:
+            # within a tenth of the tracking limit a growing V is an integral taking up a steady
+            # disturbance (a motor at 70 % winds FL's roll integral to V ~ 100 at 5 mm of error)
             self.lyapunov.reset()
             return None
         return self.lyapunov.update(t, command.lyapunov, getattr(command, "error_norms", None))
