@@ -89,7 +89,8 @@ RATE_LOOP_ATTITUDE_GAIN = 2.8  # [1/s] angle error -> virtual rate, at tau = 0.0
 # EKF2's estimate, which wanders below 1 Hz (the error of a figure-8 on SITL SIH is that
 # wander, random in phase from flight to flight), and only a stiff loop follows it; the derivative
 # gain is held where tools/inner_loop_margins.py keeps the slowest mode's damping at about 0.25
-# with 20 ms of delay (PX4 SITL figure8 RMSE 5-6 cm, from 7-9 cm time-scaled).
+# with 20 ms of delay (PX4 SITL figure8, backstepping: median 6.4 cm attitude, 7.3 cm rates over 5
+# flights each, from 7-9 cm time-scaled).
 RATE_LOOP_POSITION_FEEDBACK = (19.0, 7.7, 12.6)  # (Kp [1/s^2], Kd [1/s], Ki [1/s^3]) at tau = 0.075 s
 # What the integral may ask for, Ki x integral_limit: enough for what the model and the online
 # force estimate leave (a bias of a few degrees of tilt), small enough that the integral wound up
