@@ -82,7 +82,8 @@ def motor_time_scale(params) -> float:
 # on PX4 SIH's loop (17.5 rad/s, damping 0.64, tau 0.075 s) the slowest oscillatory mode keeps
 # a damping ratio of about 0.3 with 15-30 ms of delay, where the torque-level defaults have none.
 REFERENCE_RATE_LOOP_TAU = 0.015
-RATE_LOOP_ATTITUDE_GAIN = 2.8  # [1/s] angle error -> virtual rate, at tau = 0.075 s
+RATE_LOOP_DESIGN_TAU = 0.075  # [s] the rate loop (PX4 SIH's) the two gain sets below were chosen on
+RATE_LOOP_ATTITUDE_GAIN = 2.8  # [1/s] angle error -> virtual rate, at RATE_LOOP_DESIGN_TAU
 # The horizontal channels through a slow rate loop get one linearised feedback whatever the law's
 # parametrisation, x''_cmd = x''_d + Kp e + Kd e' + Ki int e: stiffer than the time-scaled
 # torque-level defaults, because what a rates or attitude setpoint flies against on PX4 is
@@ -91,7 +92,7 @@ RATE_LOOP_ATTITUDE_GAIN = 2.8  # [1/s] angle error -> virtual rate, at tau = 0.0
 # gain is held where tools/inner_loop_margins.py keeps the slowest mode's damping at about 0.25
 # with 20 ms of delay (PX4 SITL figure8, backstepping: median 6.4 cm attitude, 7.3 cm rates over 5
 # flights each, from 7-9 cm time-scaled).
-RATE_LOOP_POSITION_FEEDBACK = (19.0, 7.7, 12.6)  # (Kp [1/s^2], Kd [1/s], Ki [1/s^3]) at tau = 0.075 s
+RATE_LOOP_POSITION_FEEDBACK = (19.0, 7.7, 12.6)  # (Kp [1/s^2], Kd [1/s], Ki [1/s^3]) at RATE_LOOP_DESIGN_TAU
 # What the integral may ask for, Ki x integral_limit: enough for what the model and the online
 # force estimate leave (a bias of a few degrees of tilt), small enough that the integral wound up
 # while the tilt is at its bound (a circle's lead-in on SIH, whose drag alone takes 11 deg at
@@ -139,9 +140,10 @@ def slowed_defaults(model: type[Gains], params, slow_down: Callable[[dict, float
     scales = inner_loop_scales(params, setpoint)
     tau = getattr(params, "rate_loop_time_constant", None)
     limited = scales.position != 1.0 or scales.feedback_derivative != 1.0
+    time_scale = RATE_LOOP_DESIGN_TAU / tau if limited else 1.0
     for axis in ATTITUDE_AXES:
         if limited and rate_gain is not None and axis != "yaw":
-            target = RATE_LOOP_ATTITUDE_GAIN * 0.075 / tau
+            target = RATE_LOOP_ATTITUDE_GAIN * time_scale
             slow_down(gains[axis], min(scales.attitude_motors, target / rate_gain(gains[axis])))
         else:
             slow_down(gains[axis], scales.attitude)
@@ -149,7 +151,6 @@ def slowed_defaults(model: type[Gains], params, slow_down: Callable[[dict, float
         for axis in POSITION_AXES:
             slow_down(gains[axis], scales.position)
     if limited and position_feedback is not None:
-        time_scale = 0.075 / tau
         kp, kd, ki = RATE_LOOP_POSITION_FEEDBACK
         for axis in ("x", "y"):
             position_feedback(gains[axis], kp * time_scale**2, kd * time_scale, ki * time_scale**3)
