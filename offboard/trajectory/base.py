@@ -32,6 +32,21 @@ class ReferencePoint:
     yaw_rate: float = 0.0  # [rad/s]
     yaw_acceleration: float = 0.0  # [rad/s^2]
 
+    @classmethod
+    def from_values(cls, v: list[float]) -> ReferencePoint:
+        """From 18 floats in field order: position, velocity, acceleration, jerk, snap (3 each),
+        then yaw, yaw rate, yaw acceleration (the rows of a polynomial segment's matrix)."""
+        return cls(
+            (v[0], v[1], v[2]),
+            (v[3], v[4], v[5]),
+            (v[6], v[7], v[8]),
+            (v[9], v[10], v[11]),
+            (v[12], v[13], v[14]),
+            v[15],
+            v[16],
+            v[17],
+        )
+
 
 class Reference(Protocol):
     duration: float  # [s]; at(t) for t beyond it holds the final point

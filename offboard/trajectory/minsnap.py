@@ -119,16 +119,7 @@ class _Piece:
     def at(self, t: float) -> ReferencePoint:
         tau = 0.0 if t < 0.0 else (self.duration if t > self.duration else t)
         v = (self._matrix @ (tau**self._powers)).tolist()
-        return ReferencePoint(
-            position=(v[0], v[1], v[2]),
-            velocity=(v[3], v[4], v[5]),
-            acceleration=(v[6], v[7], v[8]),
-            jerk=(v[9], v[10], v[11]),
-            snap=(v[12], v[13], v[14]),
-            yaw=v[15],
-            yaw_rate=v[16],
-            yaw_acceleration=v[17],
-        )
+        return ReferencePoint.from_values(v)
 
     def bounds(self, gravity: float) -> Bounds:
         # rows 0-2 and 15 hold x, y, z and yaw in local time; c_k tau^k = (c_k T^k) s^k

@@ -55,16 +55,7 @@ class Transition:
         s = 0.0 if s < 0.0 else (1.0 if s > 1.0 else s)
         # every derivative of every axis at once: the rows of _matrix times the powers s^k
         v = self._matrix.dot(np.power(s, self._powers)).tolist()
-        return ReferencePoint(
-            position=(v[0], v[1], v[2]),
-            velocity=(v[3], v[4], v[5]),
-            acceleration=(v[6], v[7], v[8]),
-            jerk=(v[9], v[10], v[11]),
-            snap=(v[12], v[13], v[14]),
-            yaw=v[15],
-            yaw_rate=v[16],
-            yaw_acceleration=v[17],
-        )
+        return ReferencePoint.from_values(v)
 
     def bounds(self, gravity: float) -> Bounds:
         return polynomial_bounds(
