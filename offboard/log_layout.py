@@ -6,10 +6,12 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 
+from offboard.model.state import STATE_FIELDS
+
 CSV_NAME = "flight.csv"
 SUMMARY_NAME = "summary.json"
 
-STATE_COLUMNS = ("x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw", "p", "q", "r")
+STATE_COLUMNS = STATE_FIELDS
 REFERENCE_COLUMNS = (
     "x_ref",
     "y_ref",
@@ -37,27 +39,7 @@ COMMAND_COLUMNS = (
 )
 FEASIBILITY_COLUMNS = ("feasible", "given_up_thrust", "given_up_torque_x", "given_up_torque_y", "given_up_torque_z")
 ESTIMATE_COLUMNS = ("mass_est", "drag_est_x", "drag_est_y", "drag_est_z", "force_est_x", "force_est_y", "force_est_z")
-REQUIRED_COLUMNS = (
-    "t",
-    "segment",
-    "x",
-    "y",
-    "z",
-    "vx",
-    "vy",
-    "vz",
-    "roll",
-    "pitch",
-    "yaw",
-    "p",
-    "q",
-    "r",
-    "x_ref",
-    "y_ref",
-    "z_ref",
-    "yaw_ref",
-    "thrust",
-)
+REQUIRED_COLUMNS = ("t", "segment", *STATE_COLUMNS, "x_ref", "y_ref", "z_ref", "yaw_ref", "thrust")
 NAN = float("nan")
 
 

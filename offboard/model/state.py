@@ -9,6 +9,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+# The twelve state variables in the order of every vector form (logs, telemetry, noise offsets).
+STATE_FIELDS = ("x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw", "p", "q", "r")
+
 
 @dataclass(slots=True)
 class State:

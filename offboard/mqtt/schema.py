@@ -25,6 +25,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from offboard.model.state import STATE_FIELDS
+
 SCHEMA_VERSION = 2
 COMMANDS = ("hold", "resume", "land", "abort", "goto")
 MAX_COMMAND_BYTES = 4096
@@ -40,18 +42,7 @@ TELEMETRY_FIELDS = (
     "mode",
     "armed",
     "segment",
-    "x",
-    "y",
-    "z",
-    "vx",
-    "vy",
-    "vz",
-    "roll",
-    "pitch",
-    "yaw",
-    "p",
-    "q",
-    "r",
+    *STATE_FIELDS,
     "x_ref",
     "y_ref",
     "z_ref",
@@ -64,7 +55,6 @@ TELEMETRY_FIELDS = (
     "missed_deadlines",
     "dropped",
 )
-_STATE_FIELDS = ("x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw", "p", "q", "r")
 
 
 # ---------------------------------------------------------------------------- what goes out
@@ -127,7 +117,7 @@ def telemetry_record(sample: TelemetrySample, sysid: int | None = None) -> dict:
         "armed": None if sample.armed is None else bool(sample.armed),
         "segment": sample.segment,
     }
-    for name in _STATE_FIELDS:
+    for name in STATE_FIELDS:
         record[name] = finite_or_none(getattr(state, name))
     ref = sample.reference
     if ref is None:
