@@ -65,18 +65,4 @@ class ConsistentVelocity:
         for axis, mismatch in enumerate(mismatches):
             value = offset[axis] + alpha * (mismatch - offset[axis])
             offset[axis] = bound if value > bound else -bound if value < -bound else value
-        return State(
-            state.t,
-            state.x,
-            state.y,
-            state.z,
-            state.vx + offset[0],
-            state.vy + offset[1],
-            state.vz + offset[2],
-            state.roll,
-            state.pitch,
-            state.yaw,
-            state.p,
-            state.q,
-            state.r,
-        )
+        return state.perturbed((0.0, 0.0, 0.0, offset[0], offset[1], offset[2], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
