@@ -276,6 +276,46 @@ def simulate(
         if progress is not None and t >= next_progress:
             progress(t, timeline.duration)
             next_progress += 1.0
+    return finish_run(
+        log,
+        mission,
+        law,
+        plant,
+        timeline,
+        flight,
+        t,
+        started,
+        warm,
+        diverged,
+        progress,
+        air,
+        sensor_noise,
+        seed,
+        physics_dt=physics_dt,
+        control_rate_hz=rate,
+        setpoint="torques",
+    )
+
+
+def finish_run(
+    log: FlightLog | None,
+    mission,
+    law,
+    plant,
+    timeline,
+    flight: FlightStep,
+    t: float,
+    started: float,
+    warm: float,
+    diverged: str,
+    progress: Callable[[float, float], None] | None,
+    wind,
+    sensor_noise: SensorNoise | None,
+    seed: int,
+    **settings,
+) -> FlightLog:
+    """The end of a simulated flight (``simulate`` and the vehicle's loop in ``sim_vehicle``):
+    the last progress call and ``log.meta`` with the run's ``settings``, wind, noise and timing."""
     finished = time.perf_counter()
     assert log is not None  # the first control step made it
     if progress is not None:
@@ -291,10 +331,8 @@ def simulate(
         finished - warm,
         diverged,
         flight.touchdown.touched,
-        physics_dt=physics_dt,
-        control_rate_hz=rate,
-        setpoint="torques",
-        wind=_describe(air),
+        **settings,
+        wind=_describe(wind),
         sensor_noise=None if sensor_noise is None else asdict(sensor_noise),
         seed=seed,
     )

@@ -32,7 +32,6 @@ import math
 import time
 from collections import deque
 from copy import copy
-from dataclasses import asdict
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -74,7 +73,7 @@ def fly_vehicle(
     """Fly ``mission`` with setpoint ``mode`` through the mock vehicle's autopilot (see the
     module docstring); arguments as ``offboard.sim.simulate``."""
     from offboard.link.setpoints import AttitudeLoop, NonFiniteCommand, SetpointEncoder
-    from offboard.sim import _describe, _meta, _mission_law
+    from offboard.sim import _mission_law, finish_run
     from offboard.vehicle.autopilot import NavState
     from offboard.vehicle.setpoint_decoding import InvalidSetpoint
     from offboard.vehicle.simulation import SimulatedVehicle
@@ -181,32 +180,29 @@ def fly_vehicle(
         if abs(truth.x) + abs(truth.y) + abs(truth.z) > 1e3 or not autopilot.armed:
             diverged = f"t = {t:.3f} s: the vehicle left the flight volume or disarmed in flight"
             break
-    finished = time.perf_counter()
-    assert log is not None  # the first control step made it
-    if progress is not None:
-        progress(min(t, timeline.duration), timeline.duration)
-    log.meta = _meta(
-        mission,
+    log = finish_run(
         log,
+        mission,
         law,
         plant,
         timeline,
+        flight,
         t,
-        finished - started,
-        finished - warm,
+        started,
+        warm,
         diverged,
-        flight.touchdown.touched,
+        progress,
+        wind,
+        sensor_noise,
+        seed,
         physics_dt=physics_dt,
         control_rate_hz=rate,
         setpoint=mode,
         latency=latency,
         telemetry_rate_hz=vehicle.control_rate_hz / sample_every,
         estimator=None if estimator is None else estimator.describe(),
-        wind=_describe(wind),
-        sensor_noise=None if sensor_noise is None else asdict(sensor_noise),
-        seed=seed,
-        seen=_seen_summary(log),
     )
+    log.meta["seen"] = _seen_summary(log)
     return log
 
 
