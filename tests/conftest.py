@@ -1,6 +1,7 @@
 """Test tiers. ``pytest -m "not slow"`` is the unit tier, seconds on two cores: the pure core
 and the in-process protocol tests. ``slow`` are the end-to-end flights, through processes,
-sockets, ptys, a broker or PX4 (and the long property runs); the README's command runs both."""
+sockets, ptys, a broker or PX4, and the in-process flights and property runs that take a second or
+more (marked one by one); the README's command runs both."""
 
 from __future__ import annotations
 

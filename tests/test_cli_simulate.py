@@ -63,6 +63,7 @@ def test_each_bad_mission_has_a_different_message(tmp_path, capsys):
     assert len(messages) == len(BAD)
 
 
+@pytest.mark.slow
 def test_bad_mission_as_a_subprocess_exits_2_without_traceback(tmp_path):
     path = tmp_path / "neg.yaml"
     path.write_text(BAD["negative_duration"][0])
@@ -93,6 +94,7 @@ def test_check_summarises_a_bundled_mission(capsys):
     assert "figure8_lead_in" in out and "hover thrust 59 %" in out and out.strip().endswith("ok")
 
 
+@pytest.mark.slow
 def test_simulate_writes_the_log_contract_and_plots(tmp_path, capsys):
     mission = tmp_path / "short.yaml"
     mission.write_text(GOOD)

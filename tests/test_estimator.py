@@ -33,6 +33,7 @@ def flown(law="backstepping", plant=None, **options):
     return simulate(mission, plant_params=plant or X500.with_changes(linear_drag=DRAG), **options)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("law", ["backstepping", "sliding_mode", "feedback_linearization"])
 def test_unknown_drag_is_learnt_and_tracked(law):
     log = flown(law)
@@ -57,6 +58,7 @@ def test_unknown_mass_inertia_and_drag():
     assert figure8_mean(log, "drag_est_x") == pytest.approx(DRAG, rel=0.1)
 
 
+@pytest.mark.slow
 def test_sensor_noise_leaves_the_estimate_usable():
     noise = SensorNoise(position=0.02, velocity=0.05)  # a PX4 EKF's few cm and ~5 cm/s
     log = flown(sensor_noise=noise, seed=3)

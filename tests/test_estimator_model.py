@@ -138,6 +138,7 @@ def test_the_px4_sih_preset_carries_its_measured_section_and_bad_files_are_refus
         load_estimator("kalman")
 
 
+@pytest.mark.slow
 def test_simulate_through_the_vehicle_with_px4_sih_sees_an_estimate_at_125_hz():
     mission = load_mission("hover")
     mission = mission.replace(segments=mission.segments[:1])

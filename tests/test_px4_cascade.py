@@ -352,6 +352,7 @@ def test_the_mock_and_the_baseline_fly_the_same_library():
     assert pilot.rate_control.control.gain_p[0] == pytest.approx(law.rates.gain_p[0])
 
 
+@pytest.mark.slow
 def test_the_controllers_load_their_kernels_when_built_not_when_first_flown():
     """A kernel numba compiles at its first use stalls the loop that uses it (with a cold cache
     the mock vehicle fell silent for a second at the switch to OFFBOARD, and the client aborted

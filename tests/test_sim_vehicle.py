@@ -47,6 +47,7 @@ def test_every_setpoint_mode_flies_through_the_vehicle_and_lands(mode):
     assert max(log.column("z")) > 0.8  # it did take off
 
 
+@pytest.mark.slow
 def test_latency_costs_tracking_and_is_bounded():
     mission = load_mission("figure8")
     mission = mission.replace(segments=mission.segments[:2])
@@ -119,6 +120,7 @@ def test_cli_simulate_flies_the_missions_setpoint_by_default(tmp_path, capsys):
     assert "latency 5.0: expected 0..1 s" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_the_mode_flown_sets_the_laws_defaults_as_fly_setpoint_does():
     # px4_sih's slow motors slow the defaults behind a body-rate loop (attitude, rates) and not
     # for actuator setpoints: simulate --setpoint actuators must fly the actuator defaults

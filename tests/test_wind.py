@@ -22,6 +22,7 @@ def test_dryden_intensities_grow_with_the_level_and_follow_mil_f_8785c():
     assert lw == pytest.approx(30.48) and lu == pytest.approx(100 / (0.177 + 0.0823) ** 1.2 * 0.3048)
 
 
+@pytest.mark.slow
 def test_turbulence_has_its_sigma_and_a_seed_repeats_it():
     spec = WindSpec(velocity=(5.0, 0.0, 0.0), turbulence="moderate", reference_height=10.0)
     field = WindField(spec, seed=1)
@@ -55,6 +56,7 @@ def test_wind_options_and_sections_are_checked():
             parse_wind(text)
 
 
+@pytest.mark.slow
 def test_turbulence_costs_tracking_through_the_vehicle_and_the_mission_key_flies_it(tmp_path):
     mission = load_mission("hover")
     mission = mission.replace(segments=mission.segments[:1])
@@ -86,6 +88,7 @@ segments:
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("law", ["backstepping", "feedback_linearization"])
 def test_a_steady_wind_is_held_behind_a_slow_rate_loop(tmp_path, law):
     """SIH's drag makes a 2 m/s wind 0.23 g, beyond what the bounded integral of the rate-loop
