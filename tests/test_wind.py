@@ -104,3 +104,20 @@ def test_a_steady_wind_is_held_behind_a_slow_rate_loop(tmp_path, law):
     settled = (segments == "hover") & (t > t[segments == "hover"][0] + 4.0)  # the last 4 s of the hover
     assert settled.sum() > 500
     assert error[settled].max() < 0.02, error[settled].max()
+
+
+@pytest.mark.slow
+def test_the_force_estimate_learns_nothing_while_the_ground_carries_the_take_off(tmp_path):
+    """On the ground a 2 m/s wind slides SIH while the ground carries its weight, a contact force
+    the estimator's free-flight model does not have. Learnt there, sliding mode (no integral)
+    with the estimate compensated ran away downwind (7.7 m off in the hover, the estimate at its
+    bound of -2.9 N). Held until the take-off clears the crawl height (its filters running on),
+    the estimate finds the wind's +2.2 N and the hover holds to a few millimetres."""
+    path = tmp_path / "hover.yaml"
+    path.write_text(STEADY_WIND_HOVER + "controller: sliding_mode\ngains: {estimator: {compensate_force: true}}\n")
+    log = simulate(load_mission(path), setpoint="attitude", wind=(2.0, 0.0, 0.0))
+    segments = np.array(log.segments)
+    hover = segments == "hover"
+    force = log.column("force_est_x")[hover]
+    assert 1.8 < force[-1] < 2.6, force[-1]
+    assert log.column("error")[hover].max() < 0.03, log.column("error")[hover].max()

@@ -59,7 +59,8 @@ class FlightStep:
         self.crawl_top = math.inf
 
     def start(self, timeline: Plan, crawl_top: float = math.inf) -> None:
-        """A new flight: ``timeline`` from t = 0; the crawl starts below height ``crawl_top`` [m]."""
+        """A new flight: ``timeline`` from t = 0; the landing crawls, and the take-off learns no
+        estimates, below height ``crawl_top`` [m]."""
         self.timeline = timeline
         self.crawl_top = crawl_top
         self.controller.reset()
@@ -73,6 +74,10 @@ class FlightStep:
             state = self.velocity_filter.update(state)
         assert self.timeline is not None, "start() first"
         segment, reference = self.timeline.at(t)
+        if self._hold_estimates is not None and segment != "land":
+            # Until the take-off has climbed clear, the ground carries part of the weight and
+            # holds the vehicle against the wind: a force the estimator's model does not have.
+            self._hold_estimates(segment == "takeoff" and state.z <= self.crawl_top)
         command = PX4_FLIES if self.flies_reference else self.controller.update(t, state, reference)
         crawling = segment == "land" and reference.position[2] <= self.crawl_top + 1e-6
         return StepOutput(state, segment, reference, command, crawling)

@@ -105,8 +105,10 @@ def _update(
     vx: float,
     vy: float,
     vz: float,
+    learn: bool,
 ) -> None:
-    """One estimator step in place. ``state`` = (started, spare, H[y] xyz, H[v] xyz, last y
+    """One estimator step in place (with ``learn`` False the filters run on and the estimate
+    and its covariance stay as they are). ``state`` = (started, spare, H[y] xyz, H[v] xyz, last y
     xyz, then the constants: spare, bandwidth, forgetting rate, noise^2, gravity); ``prior``:
     the prior variances (the bound of each); ``limits`` = (mass_low, mass_high, drag_high,
     force_high); ``motors``: the packed vehicle parameters of ``offboard.model.dynamics``,
@@ -161,6 +163,8 @@ def _update(
     state[8] = yx
     state[9] = yy
     state[10] = yz
+    if not learn:
+        return
     # forgetting, each variance bounded by its prior (P <- D P D, D diagonal: P stays positive
     # definite, and a direction the flight does not excite cannot wind up)
     grow = math.exp(0.5 * forget_rate * dt)
@@ -284,8 +288,6 @@ class ForceEstimator:
     def update(
         self, dt: float, roll: float, pitch: float, yaw: float, vx: float, vy: float, vz: float
     ) -> tuple[float, ...]:
-        if self.held_still:
-            return tuple(self._theta.tolist())
         _update(
             self._state,
             self._theta,
@@ -302,6 +304,7 @@ class ForceEstimator:
             vx,
             vy,
             vz,
+            not self.held_still,
         )
         return tuple(self._theta.tolist())
 
