@@ -89,11 +89,12 @@ segments:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("law", ["backstepping", "feedback_linearization"])
+@pytest.mark.parametrize("law", ["backstepping", "feedback_linearization", "sliding_mode"])
 def test_a_steady_wind_is_held_behind_a_slow_rate_loop(tmp_path, law):
     """SIH's drag makes a 2 m/s wind 0.23 g, beyond what the bounded integral of the rate-loop
     defaults asks for: the laws with that integral cancel the force their estimator measures
-    (they held 9.5 cm off without)."""
+    (they held 9.5 cm off without), and sliding mode, which has no integral, always does (44 cm
+    off without)."""
     path = tmp_path / "hover.yaml"
     path.write_text(STEADY_WIND_HOVER)
     log = simulate(load_mission(path), controller=law, setpoint="attitude", wind=(2.0, 0.0, 0.0))
@@ -111,8 +112,9 @@ def test_the_force_estimate_learns_nothing_while_the_ground_carries_the_take_off
     """On the ground a 2 m/s wind slides SIH while the ground carries its weight, a contact force
     the estimator's free-flight model does not have. Learnt there, sliding mode (no integral)
     with the estimate compensated ran away downwind (7.7 m off in the hover, the estimate at its
-    bound of -2.9 N). Held until the take-off clears the crawl height (its filters running on),
-    the estimate finds the wind's +2.2 N and the hover holds to a few millimetres."""
+    bound of -2.9 N). Held until the take-off clears the crawl height and the filters have
+    washed the ground out, the estimate finds the wind's +2.2 N and the hover holds to a few
+    millimetres."""
     path = tmp_path / "hover.yaml"
     path.write_text(STEADY_WIND_HOVER + "controller: sliding_mode\ngains: {estimator: {compensate_force: true}}\n")
     log = simulate(load_mission(path), setpoint="attitude", wind=(2.0, 0.0, 0.0))

@@ -44,8 +44,8 @@ acceleration is ``a = a_cmd + delta / m`` with ``delta = -(phi' theta~)`` the es
 error. (By default ``b^`` is only estimated, which keeps m^ and K^ unbiased under a steady
 wind, and reported: a constant force is what the laws' integral action already holds against,
 and two integrators on one force overshoot. ``compensate_force`` feeds it forward too; the
-defaults behind a slow rate loop, whose integral is bounded, turn it on:
-``offboard.control.scheduling``.) Each
+defaults behind a slow rate loop, whose integral is bounded, turn it on
+(``offboard.control.scheduling``), and so do sliding mode's, which has no integral.) Each
 law's translational channels are exponentially stable linear systems in their error coordinates
 (backstepping: ``V' = -k1 e1^2 - k2 e2^2``; sliding mode: ``V' <= -Q s^2``; LQI:
 ``V' = -x'(Q + K'RK)x/2``) and ``delta`` enters them additively, so
@@ -108,7 +108,8 @@ def _update(
     learn: bool,
 ) -> None:
     """One estimator step in place (with ``learn`` False the filters run on and the estimate
-    and its covariance stay as they are). ``state`` = (started, spare, H[y] xyz, H[v] xyz, last y
+    and its covariance stay as they are, until 3 / bandwidth after ``learn`` comes back).
+    ``state`` = (started, time left before learning, H[y] xyz, H[v] xyz, last y
     xyz, then the constants: spare, bandwidth, forgetting rate, noise^2, gravity); ``prior``:
     the prior variances (the bound of each); ``limits`` = (mass_low, mass_high, drag_high,
     force_high); ``motors``: the packed vehicle parameters of ``offboard.model.dynamics``,
@@ -164,6 +165,12 @@ def _update(
     state[9] = yy
     state[10] = yz
     if not learn:
+        # what the filters hold now is not the model's (ground contact): learn again once
+        # three of their time constants have washed it out
+        state[1] = 3.0 / w
+        return
+    if state[1] > 0.0:
+        state[1] -= dt
         return
     # forgetting, each variance bounded by its prior (P <- D P D, D diagonal: P stays positive
     # definite, and a direction the flight does not excite cannot wind up)
