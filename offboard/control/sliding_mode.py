@@ -63,7 +63,12 @@ class SlidingModeGains(CascadeGains):
     yaw: SlidingChannelGains = _channel(6.0, 8.0, 1.0, 0.5)
     switching: Literal["sign", "saturation", "tanh"] = "saturation"
     max_tilt: float = Field(math.radians(35.0), gt=0, lt=math.pi / 2, description="tilt bound [rad]")
-    estimator: EstimatorGains = Field(default_factory=EstimatorGains, description="online mass/drag/force estimate")
+    # The law has no integral, so the force estimate is all that holds it against a steady force
+    # (in a 2 m/s wind on SIH: 0.1 cm off in hover with it, 44 cm without).
+    estimator: EstimatorGains = Field(
+        default_factory=lambda: EstimatorGains(compensate_force=True),
+        description="online mass/drag/force estimate (the force compensated)",
+    )
 
 
 def _slow_down(channel: dict[str, Any], sigma: float) -> None:
