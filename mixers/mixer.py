@@ -222,6 +222,12 @@ class Mixer:
         self.feasible_wrench(self.thrust_max * self.rotor_count, 0.0, 0.0, 0.0)
 
     @property
+    def kernel_arrays(self) -> tuple[Array, Array, Array, Array, Array]:
+        """``(B^+, B, packed thrust model, request, feasible_commands)``: what a numba kernel
+        that allocates through :func:`_feasible_kernel` passes it (the last two it fills)."""
+        return self._pinv, self._effectiveness, self._model, self._request, self.feasible_commands
+
+    @property
     def rotor_count(self) -> int:
         return len(self.spins)
 

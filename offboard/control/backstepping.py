@@ -34,10 +34,10 @@ import numpy as np
 from pydantic import Field
 
 from offboard.control.cascade import CascadeLaw
-from offboard.control.channels import Channel, ChannelStep, soft_limit
-from offboard.control.estimator import EstimatorGains, make_estimator
+from offboard.control.channels import BACKSTEPPING, Channel
+from offboard.control.estimator import EstimatorGains
 from offboard.control.gains import CascadeGains, Gains, validate_gains
-from offboard.control.scheduling import AXES, slowed_defaults
+from offboard.control.scheduling import slowed_defaults
 from offboard.model.params import VehicleParams
 
 NAME = "backstepping"
@@ -110,54 +110,27 @@ def _position_feedback(channel: dict[str, Any], kp: float, kd: float, ki: float)
 
 
 class BacksteppingChannel(Channel):
-    """One integral-backstepping channel (Bouabdallah & Siegwart 2007).
+    """One integral-backstepping channel (Bouabdallah & Siegwart 2007): the gains and the
+    integral ``chi`` of :func:`~offboard.control.channels.backstepping_step`, which is the law.
 
-    Written as ``x1'' = x1d'' + c' + e1 + k2 e2`` with the virtual-velocity correction
-    ``c = k1 e1 + lam chi`` (``x2v = x1d' + c``), which expands to the formula of the module
-    docstring. Far from the reference ``c`` is bounded by ``max_rate`` (smoothly,
-    :func:`~offboard.control.channels.soft_limit`): the
-    vehicle then closes a large step at a bounded speed instead of building up one it cannot
-    brake from within the tilt limit.
+    Far from the reference the virtual-velocity correction is bounded by ``max_rate``
+    (smoothly): the vehicle then closes a large step at a bounded speed instead of building up
+    one it cannot brake from within the tilt limit.
     """
 
-    __slots__ = ("k1", "k2", "lam", "limit", "max_rate", "bounded", "chi", "paper")
+    __slots__ = ()
 
     def __init__(self, gains: BacksteppingChannelGains, form: str = "bouabdallah"):
-        self.paper = form == "paper"
-        self.k1 = gains.k1
-        self.k2 = gains.k2
-        self.lam = gains.lam
-        self.limit = gains.integral_limit
-        self.max_rate = gains.max_rate
-        self.bounded = self.max_rate != math.inf  # unbounded: soft_limit is the identity
-        self.chi = 0.0
+        paper = 1.0 if form == "paper" else 0.0
+        super().__init__((BACKSTEPPING, gains.k1, gains.k2, gains.lam, gains.integral_limit, gains.max_rate, paper))
 
-    def reset(self) -> None:
-        self.chi = 0.0
+    @property
+    def chi(self) -> float:
+        return self.state
 
-    def step(self, e: float, e_dot: float, e_ddot: float, dt: float) -> ChannelStep:
-        chi = self.chi + e * dt
-        limit = self.limit
-        chi = limit if chi > limit else -limit if chi < -limit else chi
-        self.chi = chi
-        k1 = self.k1
-        k2 = self.k2
-        lam = self.lam
-        # c = x2v - x1d' (softly bounded by max_rate)
-        correction, c_dot, c_ddot = k1 * e + lam * chi, k1 * e_dot + lam * e, k1 * e_ddot + lam * e_dot
-        if self.bounded:
-            correction, c_dot, c_ddot = soft_limit(correction, c_dot, c_ddot, self.max_rate)
-        e2 = correction + e_dot  # x2v - x2
-        if self.paper:  # section 2.1 as printed: x'' = x_d'' + k1 e1' + k2 e2
-            return ChannelStep(
-                k1 * e_dot + k2 * e2,
-                k1 * e_ddot + k2 * (c_dot + e_ddot),
-                correction,
-                0.5 * (e * e + lam * chi * chi + e2 * e2),
-            )
-        u = c_dot + e + k2 * e2
-        u_dot = c_ddot + e_dot + k2 * (c_dot + e_ddot)
-        return ChannelStep(u, u_dot, correction, 0.5 * (e * e + lam * chi * chi + e2 * e2))
+    @chi.setter
+    def chi(self, value: float) -> None:
+        self.state = value
 
 
 class IntegralBackstepping(CascadeLaw):
@@ -167,13 +140,4 @@ class IntegralBackstepping(CascadeLaw):
 
     def __init__(self, params: VehicleParams, gains: dict[str, Any] | None = None, setpoint: str | None = None):
         self.gains = validate_gains(NAME, BacksteppingGains, gains, vehicle_defaults(params, setpoint))
-        g = self.gains
-        channels = {axis: BacksteppingChannel(getattr(g, axis), g.form) for axis in AXES}
-        super().__init__(
-            params,
-            channels,
-            g.max_tilt,
-            estimator=make_estimator(params, g.estimator),
-            feedback_derivative=g.feedback_derivative,
-            feedforward_lead=g.feedforward_lead,
-        )
+        super().__init__(params, self.gains, lambda channel: BacksteppingChannel(channel, self.gains.form))

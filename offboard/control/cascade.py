@@ -2,8 +2,9 @@
 
 The exact inversions the cascade flies (thrust and tilt, ``T(gamma)``, the torque map with
 its coupling terms, feedback linearization's ``Lambda^-1 (v - b)``) live in
-:mod:`offboard.model.inversion`, compiled; the rotor limits in :mod:`mixers`. What runs here
-per step is plain floats with :mod:`math`: small numpy arrays cost more than a control step.
+:mod:`offboard.model.inversion`, the channel laws in :mod:`offboard.control.channels`, the
+rotor limits in ``mixers``; one step of the whole cascade runs as one compiled call,
+:func:`offboard.control.cascade_step.cascade_step`.
 
 Frames as in the paper (section 3): inertial ENU (z up), body FLU, ZYX Euler angles,
 ``R_IB = Rz(psi) Ry(theta) Rx(phi)``.
@@ -12,24 +13,49 @@ Frames as in the paper (section 3): inertial ENU (z up), body FLU, ZYX Euler ang
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from typing import TYPE_CHECKING
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, Protocol
+
+import numpy as np
 
 from offboard import mixers
+from offboard.control import cascade_step as step
 from offboard.control.base import Command
-from offboard.control.channels import Channel, StepClock, TorqueMap
+from offboard.control.channels import ROW, Channel, StepClock, TorqueMap
+from offboard.control.estimator import EstimatorGains, make_estimator
+from offboard.control.scheduling import AXES
 from offboard.model import inversion
-
-# T(gamma)^-1 needs no clamp (it has no division): the plain frames function serves the laws
-from offboard.model.frames import euler_rates_to_body_rates as body_rates_from_euler_rates
 from offboard.model.frames import wrap_angle
-from offboard.model.inversion import attitude_from_acceleration, decoupled_inputs, euler_rates
 from offboard.model.params import VehicleParams
 
 if TYPE_CHECKING:
     from offboard.control.estimator import ForceEstimator
     from offboard.model.state import State
     from offboard.trajectory.base import ReferencePoint
+
+
+class LawGains(Protocol):
+    """What the cascade reads of a law's gains, besides one channel's gains per axis."""
+
+    @property
+    def max_tilt(self) -> float: ...
+    @property
+    def estimator(self) -> EstimatorGains: ...
+    @property
+    def feedback_derivative(self) -> float: ...
+    @property
+    def feedforward_lead(self) -> float: ...
+
+
+class Channels(dict[str, Any]):
+    """A law's channels by axis; ``own`` until one is replaced (then the law steps them from
+    Python between the compiled stages)."""
+
+    own = True
+
+    def __setitem__(self, axis: str, channel: Any) -> None:
+        self.own = False
+        super().__setitem__(axis, channel)
 
 
 class CascadeLaw:
@@ -60,43 +86,70 @@ class CascadeLaw:
     def __init__(
         self,
         params: VehicleParams,
-        channels: Mapping[str, Channel],
-        max_tilt: float,
+        gains: LawGains,
+        channel: Callable[[Any], Channel],
         min_thrust_ratio: float = 0.3,
-        estimator: ForceEstimator | None = None,
-        feedback_derivative: float = 1.0,
-        feedforward_lead: float = 0.0,
     ):
+        """``channel(gains.<axis>)`` builds each axis' channel."""
         self.params = params
-        self.mass = params.mass
-        self.gravity = params.gravity
-        self.max_tilt = max_tilt
-        self.cos_max_tilt = math.cos(max_tilt)
-        self.min_vertical = min_thrust_ratio * params.gravity
-        self.inertia = (params.ixx, params.iyy, params.izz)
+        self.max_tilt = gains.max_tilt
         self.torque_map = TorqueMap(params.ixx, params.iyy, params.izz)
         self.drag_per_mass = params.linear_drag / params.mass
-        self.angular_damping = params.angular_damping
         self.mixer = mixers.mixer_for(params)
-        self.estimator = estimator
+        self.estimator: ForceEstimator | None = make_estimator(params, gains.estimator)
+        estimator = self.estimator
         self.compensate_force = estimator is not None and estimator.gains.compensate_force
-        self.channels = channels
-        self._x = channels["x"]
-        self._y = channels["y"]
-        self._z = channels["z"]
-        self._roll = channels["roll"]
-        self._pitch = channels["pitch"]
-        self._yaw = channels["yaw"]
+        self.feedback_derivative = gains.feedback_derivative
+        self.feedforward_lead = gains.feedforward_lead
+        memory = np.zeros(step.MEMORY)
+        memory[step.MASS] = params.mass
+        memory[step.GRAVITY] = params.gravity
+        memory[step.DRAG_PER_MASS] = self.drag_per_mass
+        memory[step.IXX : step.IZZ + 1] = (params.ixx, params.iyy, params.izz)
+        memory[step.ANGULAR_DAMPING] = params.angular_damping
+        memory[step.MAX_TILT] = gains.max_tilt
+        memory[step.COS_MAX_TILT] = math.cos(gains.max_tilt)
+        memory[step.MIN_VERTICAL] = min_thrust_ratio * params.gravity
+        memory[step.FEEDBACK_DERIVATIVE] = gains.feedback_derivative
+        memory[step.FEEDFORWARD_LEAD] = gains.feedforward_lead
+        memory[step.THRUST_MIN] = self.mixer.thrust_min
+        memory[step.THRUST_MAX] = self.mixer.thrust_max
+        memory[step.ESTIMATED] = estimator is not None
+        memory[step.COMPENSATE_FORCE] = self.compensate_force
+        memory[step.LAST_THRUST] = params.hover_thrust
+        self.memory = memory
+        self.channels = Channels({axis: channel(getattr(gains, axis)) for axis in AXES})
+        self._gains = np.zeros((len(AXES), ROW))
+        self._integrals = np.zeros(len(AXES))
+        for i, axis in enumerate(AXES):
+            own = self.channels[axis]
+            self._gains[i] = own.row
+            own.bind(self._integrals, i)
+        self._result = np.zeros(step.RESULT)
+        # the estimator's arrays (stand-ins of the same shapes without one) and the mixer's
+        self._arrays = (*self._estimator_arrays(), *self.mixer.kernel_arrays, self._result)
+        self._step: Callable[..., None] = step.cascade_step
         self.clock = StepClock()
-        self.last_thrust = params.hover_thrust
-        self.feedback_derivative = feedback_derivative
-        self.feedforward_lead = feedforward_lead
+        # Load the compiled step now (compiled at import, eagerly): a step on a hover, then forgotten.
+        self.update(0.0, _hover_state(params), _hover_reference())
+        self.reset()
+
+    def _estimator_arrays(self) -> tuple[np.ndarray, ...]:
+        if self.estimator is not None:
+            return self.estimator.kernel_arrays
+        rotors = len(self.params.rotors)
+        return (np.zeros(16), np.zeros(6), np.zeros((6, 6)), *(np.zeros(n) for n in (6, 4, 1, rotors, rotors)))
+
+    @property
+    def last_thrust(self) -> float:
+        """The thrust the rotors gave at the last step [N] (the acceleration estimate's)."""
+        return float(self.memory[step.LAST_THRUST])
 
     def reset(self) -> None:
         for channel in self.channels.values():
             channel.reset()
         self.clock.reset()
-        self.last_thrust = self.params.hover_thrust
+        self.memory[step.LAST_THRUST] = self.params.hover_thrust
         if self.estimator is not None:
             self.estimator.reset()
 
@@ -108,141 +161,166 @@ class CascadeLaw:
 
     def update(self, t: float, state: State, reference: ReferencePoint) -> Command:
         dt = self.clock.tick(t)
-        g = self.gravity
-        roll = state.roll
-        pitch = state.pitch
-        yaw = state.yaw
-        p = state.p
-        q = state.q
-        r = state.r
-        svx, svy, svz = state.vx, state.vy, state.vz
         estimator = self.estimator
-        if estimator is None:
-            mass = self.mass
-            dx = dy = dz = self.drag_per_mass
-            fx = fy = 0.0
-            estimate = None
-        else:
-            estimate = estimator.update(dt, roll, pitch, yaw, svx, svy, svz)
-            mass, kx, ky, kz, bx, by = estimate
-            inverse_mass = 1.0 / mass
-            dx, dy, dz = kx * inverse_mass, ky * inverse_mass, kz * inverse_mass
-            if self.compensate_force:
-                fx, fy = bx * inverse_mass, by * inverse_mass
-            else:
-                fx = fy = 0.0
-        # Acceleration estimate from the last thrust along the measured body z (ENU).
-        ax_est, ay_est, az_est = inversion.translational_acceleration(
-            roll, pitch, yaw, self.last_thrust / mass, svx, svy, svz, dx, dy, dz, fx, fy, 0.0, g
-        )
-
+        self.memory[step.HELD_STILL] = estimator is not None and estimator.held_still
+        if not self.channels.own:
+            return self._update_in_python(dt, state, reference)
         px, py, pz = reference.position
         vx, vy, vz = reference.velocity
         ax, ay, az = reference.acceleration
         jx, jy, jz = reference.jerk
         snx, sny, snz = reference.snap
-        ux, ux_dot, _, v_x = self._x.step(px - state.x, vx - svx, ax - ax_est, dt)
-        uy, uy_dot, _, v_y = self._y.step(py - state.y, vy - svy, ay - ay_est, dt)
-        uz, uz_dot, _, v_z = self._z.step(pz - state.z, vz - svz, az - az_est, dt)
-        yaw_rate_d = reference.yaw_rate
-        yaw_acc_d = reference.yaw_acceleration
-        lead = self.feedforward_lead
-        if lead:
-            # The feed-forward as the reference will be ``lead`` ahead (Taylor to the snap): what
-            # the attitude target asks now, an inner loop that lags by about ``lead`` gives then.
-            # The feedback above still acts on the errors of now.
-            half_lead2 = 0.5 * lead * lead
-            ax += jx * lead + snx * half_lead2
-            ay += jy * lead + sny * half_lead2
-            az += jz * lead + snz * half_lead2
-            jx += snx * lead
-            jy += sny * lead
-            jz += snz * lead
-            yaw_rate_d += yaw_acc_d * lead
-        az += uz
-        # The rotors must also cancel the drag and the force: U1 R e3 = m (a_cmd + g e3) + K v - b.
-        share = self.feedback_derivative
-        _, roll_d, pitch_d, roll_rate_d, pitch_rate_d, roll_acc_d, pitch_acc_d = attitude_from_acceleration(
-            ax + ux + dx * svx - fx,
-            ay + uy + dy * svy - fy,
-            az + dz * svz,
-            jx + share * ux_dot + dx * ax_est,
-            jy + share * uy_dot + dy * ay_est,
-            jz + share * uz_dot + dz * az_est,
+        self._step(
+            self.memory,
+            self._gains,
+            self._integrals,
+            *self._arrays,
+            dt,
+            state.x,
+            state.y,
+            state.z,
+            state.vx,
+            state.vy,
+            state.vz,
+            state.roll,
+            state.pitch,
+            state.yaw,
+            state.p,
+            state.q,
+            state.r,
+            px,
+            py,
+            pz,
+            vx,
+            vy,
+            vz,
+            ax,
+            ay,
+            az,
+            jx,
+            jy,
+            jz,
             snx,
             sny,
             snz,
-            yaw,
-            yaw_rate_d,
-            yaw_acc_d,
-            g,
-            self.max_tilt,
-            self.min_vertical,
+            reference.yaw,
+            reference.yaw_rate,
+            reference.yaw_acceleration,
         )
+        return self._command(self._result.tolist())
 
-        # Inner loop on the Euler angles; measured Euler rates through T(gamma).
-        roll_rate, pitch_rate, yaw_rate = euler_rates(roll, pitch, p, q, r)
+    def _command(self, result: list[float]) -> Command:
+        """The Command of a step's ``result`` (:mod:`~offboard.control.cascade_step`'s layout)."""
+        if not result[step.FINITE]:
+            request = tuple(result[step.GIVEN_UP : step.GIVEN_UP + 4])
+            raise ValueError(f"allocation request is not finite: {request}")
+        v_x, v_y, v_z, v_roll, v_pitch, v_yaw = result[step.LYAPUNOV : step.LYAPUNOV + 6]
+        command = Command(
+            result[step.THRUST],
+            (result[step.TORQUE], result[step.TORQUE + 1], result[step.TORQUE + 2]),
+            (result[step.ATTITUDE], result[step.ATTITUDE + 1], result[step.ATTITUDE + 2]),
+            (result[step.BODY_RATES], result[step.BODY_RATES + 1], result[step.BODY_RATES + 2]),
+            {"x": v_x, "y": v_y, "z": v_z, "roll": v_roll, "pitch": v_pitch, "yaw": v_yaw},
+        )
+        command.attitude_rates = (
+            result[step.ATTITUDE_RATES],
+            result[step.ATTITUDE_RATES + 1],
+            result[step.ATTITUDE_RATES + 2],
+        )
+        if not result[step.FEASIBLE]:
+            command.feasible = False
+            given_up = step.GIVEN_UP
+            command.given_up = (result[given_up], result[given_up + 1], result[given_up + 2], result[given_up + 3])
+        if self.estimator is not None:
+            estimate = step.ESTIMATE
+            command.mass_estimate = result[estimate]
+            command.drag_estimate = (result[estimate + 1], result[estimate + 2], result[estimate + 3])
+            command.force_estimate = (result[estimate + 4], result[estimate + 5], 0.0)
+        return command
+
+    def _update_in_python(self, dt: float, state: State, reference: ReferencePoint) -> Command:
+        """The compiled step's stages run from Python, each channel stepped through its own
+        ``step`` (in the compiled step's order)."""
+        memory = self.memory
+        roll, pitch, yaw, p, q, r = state.roll, state.pitch, state.yaw, state.p, state.q, state.r
+        svx, svy, svz = state.vx, state.vy, state.vz
+        estimator = self.estimator
+        theta = (0.0,) * 6 if estimator is None else estimator.update(dt, roll, pitch, yaw, svx, svy, svz)
+        mass, dx, dy, dz, fx, fy = step.force_model(memory, *theta)
+        g = float(memory[step.GRAVITY])
+        ax_est, ay_est, az_est = inversion.translational_acceleration(
+            roll, pitch, yaw, memory[step.LAST_THRUST] / mass, svx, svy, svz, dx, dy, dz, fx, fy, 0.0, g
+        )
+        px, py, pz = reference.position
+        vx, vy, vz = reference.velocity
+        ax, ay, az = reference.acceleration
+        channels = self.channels
+        ux, ux_dot, _, v_x = channels["x"].step(px - state.x, vx - svx, ax - ax_est, dt)
+        uy, uy_dot, _, v_y = channels["y"].step(py - state.y, vy - svy, ay - ay_est, dt)
+        uz, uz_dot, _, v_z = channels["z"].step(pz - state.z, vz - svz, az - az_est, dt)
+        yaw_acc_d = reference.yaw_acceleration
+        z_acc, roll_d, pitch_d, roll_rate_d, pitch_rate_d, roll_acc_d, pitch_acc_d, yaw_rate_d = step.attitude_target(
+            memory,
+            ux,
+            uy,
+            uz,
+            ux_dot,
+            uy_dot,
+            uz_dot,
+            reference.acceleration,
+            reference.jerk,
+            reference.snap,
+            yaw,
+            reference.yaw_rate,
+            yaw_acc_d,
+            (svx, svy, svz),
+            (dx, dy, dz),
+            fx,
+            fy,
+            (ax_est, ay_est, az_est),
+        )
+        roll_rate, pitch_rate, yaw_rate = inversion.euler_rates(roll, pitch, p, q, r)
         yaw_d = reference.yaw
         e_yaw = wrap_angle(yaw_d - yaw)
-        u_roll, _, c_roll, v_roll = self._roll.step(roll_d - roll, roll_rate_d - roll_rate, 0.0, dt)
-        u_pitch, _, c_pitch, v_pitch = self._pitch.step(pitch_d - pitch, pitch_rate_d - pitch_rate, 0.0, dt)
-        u_yaw, _, c_yaw, v_yawc = self._yaw.step(e_yaw, yaw_rate_d - yaw_rate, 0.0, dt)
-        ixx, iyy, izz = self.inertia
-        thrust, tau_x, tau_y, tau_z = decoupled_inputs(
+        u_roll, _, c_roll, v_roll = channels["roll"].step(roll_d - roll, roll_rate_d - roll_rate, 0.0, dt)
+        u_pitch, _, c_pitch, v_pitch = channels["pitch"].step(pitch_d - pitch, pitch_rate_d - pitch_rate, 0.0, dt)
+        u_yaw, _, c_yaw, v_yaw = channels["yaw"].step(e_yaw, yaw_rate_d - yaw_rate, 0.0, dt)
+        request = step.wrench_request(
+            memory,
             mass,
-            ixx,
-            iyy,
-            izz,
-            self.angular_damping,
-            roll,
-            pitch,
-            p,
-            q,
-            r,
-            roll_rate,
-            pitch_rate,
-            yaw_rate,
+            (roll, pitch, p, q, r),
+            (roll_rate, pitch_rate, yaw_rate),
             -g - dz * svz,
-            az,
+            z_acc,
             roll_acc_d + u_roll,
             pitch_acc_d + u_pitch,
             yaw_acc_d + u_yaw,
-            self.min_vertical,
-            self.cos_max_tilt,
         )
-        achieved = self.mixer.feasible_wrench(thrust, tau_x, tau_y, tau_z)
-        self.last_thrust = achieved.thrust
+        achieved = self.mixer.feasible_wrench(*request)
+        memory[step.LAST_THRUST] = achieved.thrust
         if estimator is not None:
             estimator.hold(self.mixer.feasible_commands)
-        # Body-rate target from the virtual Euler rates, omega = T^-1 gamma' (finite everywhere),
-        # and the attitude target's own rates (without the attitude feedback).
-        rates = body_rates_from_euler_rates(
-            roll, pitch, roll_rate_d + c_roll, pitch_rate_d + c_pitch, yaw_rate_d + c_yaw
+        target = step.targets(
+            roll,
+            pitch,
+            yaw,
+            yaw_d,
+            e_yaw,
+            (roll_d, pitch_d, roll_rate_d, pitch_rate_d, yaw_rate_d),
+            (c_roll, c_pitch, c_yaw),
         )
-        target_rates = body_rates_from_euler_rates(roll, pitch, roll_rate_d, pitch_rate_d, yaw_rate_d)
-        # The attitude target for an attitude setpoint: the same thrust axis, expressed with the
-        # desired yaw (an autopilot aligns the thrust axis of (roll, pitch, yaw_d) first; the
-        # inner law above works with the measured yaw, which is what acts now).
-        if e_yaw > 1e-6 or e_yaw < -1e-6:
-            roll_d, pitch_d = inversion.attitude_with_yaw(roll_d, pitch_d, yaw, yaw_d)
-        command = Command(
-            achieved.thrust,
-            (achieved.torque_x, achieved.torque_y, achieved.torque_z),
-            (roll_d, pitch_d, wrap_angle(yaw_d)),
-            rates,
-            {"x": v_x, "y": v_y, "z": v_z, "roll": v_roll, "pitch": v_pitch, "yaw": v_yawc},
-        )
-        command.attitude_rates = target_rates
-        if not achieved.feasible:
-            command.feasible = False
-            command.given_up = (
-                thrust - achieved.thrust,
-                tau_x - achieved.torque_x,
-                tau_y - achieved.torque_y,
-                tau_z - achieved.torque_z,
-            )
-        if estimate is not None:
-            command.mass_estimate = mass
-            command.drag_estimate = (estimate[1], estimate[2], estimate[3])
-            command.force_estimate = (estimate[4], estimate[5], 0.0)
-        return command
+        result = [1.0, *achieved[:4], *target, v_x, v_y, v_z, v_roll, v_pitch, v_yaw, float(achieved.feasible)]
+        result += [want - got for want, got in zip(request, achieved[:4], strict=True)]
+        return self._command([float(value) for value in (*result, *theta)])
+
+
+def _hover_state(params: VehicleParams) -> State:
+    from offboard.model.state import State
+
+    return State(z=1.0)
+
+
+def _hover_reference() -> ReferencePoint:
+    from offboard.trajectory.base import ReferencePoint
+
+    return ReferencePoint(position=(0.0, 0.0, 1.0))

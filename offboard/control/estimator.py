@@ -306,6 +306,21 @@ class ForceEstimator:
         return tuple(self._theta.tolist())
 
     @property
+    def kernel_arrays(self) -> tuple[Array, Array, Array, Array, Array, Array, Array, Array]:
+        """The arrays of :func:`_update` in its order, for a numba kernel that steps the
+        estimator itself (``held_still`` is then the kernel's to honour)."""
+        return (
+            self._state,
+            self._theta,
+            self._covariance,
+            self._spread,
+            self._limits,
+            self._motors,
+            self._speeds,
+            self._held,
+        )
+
+    @property
     def estimate(self) -> dict[str, float]:
         return dict(zip(PARAMETERS, self._theta.tolist(), strict=True))
 

@@ -43,11 +43,11 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from offboard.control.cascade import CascadeLaw
-from offboard.control.channels import Channel, ChannelStep, soft_limit
-from offboard.control.estimator import EstimatorGains, make_estimator
+from offboard.control.channels import LQI, Channel
+from offboard.control.estimator import EstimatorGains
 from offboard.control.gains import CascadeGains, Gains, validate_gains
 from offboard.control.lqr import lqi_channel
-from offboard.control.scheduling import AXES, slowed_defaults
+from offboard.control.scheduling import slowed_defaults
 from offboard.model import inversion
 from offboard.model.params import VehicleParams
 
@@ -128,45 +128,36 @@ def _slow_down(channel: dict[str, Any], sigma: float) -> None:
 
 
 class LqiChannel(Channel):
-    """``v = y_d'' + k_i xi + k_p e + k_d e'`` with LQI gains.
+    """``v = y_d'' + k_i xi + k_p e + k_d e'`` with LQI gains: the gains, the Riccati solution
+    and the integral ``xi`` of :func:`~offboard.control.channels.lqi_step`, which is the law."""
 
-    Written ``v = y_d'' + k_d (c + e')`` with ``c = (k_i xi + k_p e) / k_d``; far from the
-    reference ``c`` (a velocity) is bounded by ``max_rate`` (smoothly,
-    :func:`~offboard.control.channels.soft_limit`) so that a large step is closed at a speed the
-    tilt limit can brake from.
-    """
-
-    __slots__ = ("ki", "kp", "kd", "p", "limit", "xi", "max_rate", "bounded")
+    __slots__ = ()
 
     def __init__(self, weights: LqiWeights):
         k, p = lqi_channel(*weights.q, weights.r)
-        self.ki, self.kp, self.kd = (float(v) for v in k)
-        self.p = tuple(float(v) for v in (p[0, 0], p[1, 1], p[2, 2], 2 * p[0, 1], 2 * p[0, 2], 2 * p[1, 2]))
-        self.limit = weights.integral_limit
-        self.max_rate = weights.max_rate
-        self.bounded = self.max_rate != math.inf  # unbounded: soft_limit is the identity
-        self.xi = 0.0
+        ki, kp, kd = (float(v) for v in k)
+        quadratic = (p[0, 0], p[1, 1], p[2, 2], 2 * p[0, 1], 2 * p[0, 2], 2 * p[1, 2])
+        super().__init__((LQI, ki, kp, kd, weights.integral_limit, weights.max_rate, *map(float, quadratic)))
 
-    def reset(self) -> None:
-        self.xi = 0.0
+    @property
+    def ki(self) -> float:
+        return float(self.row[1])
 
-    def step(self, e: float, e_dot: float, e_ddot: float, dt: float) -> ChannelStep:
-        xi = self.xi + e * dt
-        limit = self.limit
-        xi = limit if xi > limit else -limit if xi < -limit else xi
-        self.xi = xi
-        ki = self.ki
-        kp = self.kp
-        kd = self.kd
-        correction, c_dot = (ki * xi + kp * e) / kd, (ki * e + kp * e_dot) / kd
-        if self.bounded:
-            correction, c_dot, _ = soft_limit(correction, c_dot, 0.0, self.max_rate)
-        u_dot = kd * (c_dot + e_ddot)
-        p00, p11, p22, p01, p02, p12 = self.p
-        v = 0.5 * (
-            p00 * xi * xi + p11 * e * e + p22 * e_dot * e_dot + p01 * xi * e + p02 * xi * e_dot + p12 * e * e_dot
-        )
-        return ChannelStep(kd * (correction + e_dot), u_dot, correction, v)
+    @property
+    def kp(self) -> float:
+        return float(self.row[2])
+
+    @property
+    def kd(self) -> float:
+        return float(self.row[3])
+
+    @property
+    def xi(self) -> float:
+        return self.state
+
+    @xi.setter
+    def xi(self, value: float) -> None:
+        self.state = value
 
 
 class FeedbackLinearization(CascadeLaw):
@@ -176,16 +167,7 @@ class FeedbackLinearization(CascadeLaw):
 
     def __init__(self, params: VehicleParams, gains: dict[str, Any] | None = None, setpoint: str | None = None):
         self.gains = validate_gains(NAME, FeedbackLinearizationGains, gains, vehicle_defaults(params, setpoint))
-        g = self.gains
-        channels = {axis: LqiChannel(getattr(g, axis)) for axis in AXES}
-        super().__init__(
-            params,
-            channels,
-            g.max_tilt,
-            estimator=make_estimator(params, g.estimator),
-            feedback_derivative=g.feedback_derivative,
-            feedforward_lead=g.feedforward_lead,
-        )
+        super().__init__(params, self.gains, LqiChannel)
 
     def decoupling_matrix(self, state: State) -> np.ndarray:
         """``Lambda_in(x_in)`` of section 4.3.1 (4 x 4; cos(theta) clamped), as the law flies it

@@ -31,14 +31,14 @@ from typing import Any, Literal
 from pydantic import Field
 
 from offboard.control.cascade import CascadeLaw
-from offboard.control.channels import Channel, ChannelStep, soft_limit
-from offboard.control.estimator import EstimatorGains, make_estimator
+from offboard.control.channels import SLIDING, Channel
+from offboard.control.estimator import EstimatorGains
 from offboard.control.gains import CascadeGains, Gains, validate_gains
-from offboard.control.scheduling import AXES, slowed_defaults
+from offboard.control.scheduling import slowed_defaults
 from offboard.model.params import VehicleParams
 
 NAME = "sliding_mode"
-SWITCHING_FUNCTIONS = ("sign", "saturation", "tanh")
+SWITCHING_FUNCTIONS = ("sign", "saturation", "tanh")  # in the order of channels.SIGN, SATURATION, TANH
 
 
 class SlidingChannelGains(Gains):
@@ -102,51 +102,14 @@ def _position_feedback(channel: dict[str, Any], kp: float, kd: float, ki: float)
 
 
 class SlidingChannel(Channel):
-    """One sliding-mode channel: surface, reaching law, switching function.
+    """One sliding-mode channel: the gains and switching function of
+    :func:`~offboard.control.channels.sliding_step`, which is the law (no state)."""
 
-    Far from the reference the surface's ``c e`` is bounded (smoothly, :func:`~offboard.control.channels.soft_limit`)
-    by ``max_rate`` (on s = 0 the
-    error then closes at that bounded speed), so a large step is not flown at a speed the
-    tilt limit cannot brake from.
-    """
-
-    __slots__ = ("c", "q", "k", "inv_boundary", "kind", "max_rate", "bounded")
+    __slots__ = ()
 
     def __init__(self, gains: SlidingChannelGains, switching: str):
-        self.c = gains.c
-        self.q = gains.q
-        self.k = gains.k
-        self.inv_boundary = 1.0 / gains.boundary
-        self.kind = SWITCHING_FUNCTIONS.index(switching)
-        self.max_rate = gains.max_rate
-        self.bounded = self.max_rate != math.inf  # unbounded: soft_limit is the identity
-
-    def step(self, e: float, e_dot: float, e_ddot: float, dt: float) -> ChannelStep:
-        c = self.c
-        ce, ce_dot, ce_ddot = c * e, c * e_dot, c * e_ddot
-        if self.bounded:
-            ce, ce_dot, ce_ddot = soft_limit(ce, ce_dot, ce_ddot, self.max_rate)
-        s = ce + e_dot
-        s_dot = ce_dot + e_ddot
-        kind = self.kind
-        if kind == 1:  # saturation
-            x = s * self.inv_boundary
-            if x > 1.0:
-                f, slope = 1.0, 0.0
-            elif x < -1.0:
-                f, slope = -1.0, 0.0
-            else:
-                f, slope = x, self.inv_boundary
-        elif kind == 2:  # tanh
-            f = math.tanh(s * self.inv_boundary)
-            slope = (1.0 - f * f) * self.inv_boundary
-        else:  # sign
-            f = 1.0 if s > 0.0 else -1.0 if s < 0.0 else 0.0
-            slope = 0.0
-        k = self.k
-        u = ce_dot + self.q * s + k * f
-        u_dot = ce_ddot + (self.q + k * slope) * s_dot
-        return ChannelStep(u, u_dot, ce, 0.5 * s * s)
+        kind = float(SWITCHING_FUNCTIONS.index(switching))
+        super().__init__((SLIDING, gains.c, gains.q, gains.k, 1.0 / gains.boundary, gains.max_rate, kind))
 
 
 class SlidingMode(CascadeLaw):
@@ -156,13 +119,4 @@ class SlidingMode(CascadeLaw):
 
     def __init__(self, params: VehicleParams, gains: dict[str, Any] | None = None, setpoint: str | None = None):
         self.gains = validate_gains(NAME, SlidingModeGains, gains, vehicle_defaults(params, setpoint))
-        g = self.gains
-        channels = {axis: SlidingChannel(getattr(g, axis), g.switching) for axis in AXES}
-        super().__init__(
-            params,
-            channels,
-            g.max_tilt,
-            estimator=make_estimator(params, g.estimator),
-            feedback_derivative=g.feedback_derivative,
-            feedforward_lead=g.feedforward_lead,
-        )
+        super().__init__(params, self.gains, lambda channel: SlidingChannel(channel, self.gains.switching))

@@ -32,6 +32,8 @@ from typing import Any, overload
 import numpy as np
 from numpy.typing import NDArray
 
+from offboard.model.jit import njit
+
 Quaternion = tuple[float, float, float, float]
 Vector3 = tuple[float, float, float]
 
@@ -49,6 +51,11 @@ _TWO_PI = 2.0 * math.pi
 def wrap_angle(angle: float) -> float:
     """The angle in [-pi, pi)."""
     return (angle + math.pi) % _TWO_PI - math.pi
+
+
+# Compiled for float64 (cached), for numba kernels: the control laws' compiled step.
+_COMPILED = {"cache": True, "error_model": "numpy"}
+wrap_angle_compiled = njit("float64(float64)", **_COMPILED)(wrap_angle)
 
 
 # --------------------------------------------------------------------------- rotation, T(gamma)
@@ -114,6 +121,11 @@ def euler_rates_to_body_rates(
         cf * pitch_rate + sf * ct * yaw_rate,
         -sf * pitch_rate + cf * ct * yaw_rate,
     )
+
+
+euler_rates_to_body_rates_compiled = njit(
+    "UniTuple(float64, 3)(float64, float64, float64, float64, float64)", **_COMPILED
+)(euler_rates_to_body_rates)
 
 
 # --------------------------------------------------------------------------- quaternions
