@@ -28,6 +28,7 @@ TESTS = (
     "tests/test_inversion.py",
     "tests/test_lyapunov.py",
     "tests/test_control_algebra.py",
+    "tests/test_cascade_step.py",
     "tests/test_px4_cascade.py",
 )
 
@@ -41,6 +42,9 @@ class Mutant:
 
 
 INVERSION = "offboard/model/inversion.py"
+CHANNELS = "offboard/control/channels.py"
+# kernels that compile in the code of other files: numba keys their caches on their own file
+EMBEDDING = ("offboard/control/cascade_step.py",)
 MUTANTS = [
     # rigid-body coupling of Euler's equation, and the cancelled damping (decoupled_inputs)
     Mutant("coupling roll sign", INVERSION, "ixx * dp - (iyy - izz) * q * r", "ixx * dp + (iyy - izz) * q * r"),
@@ -98,15 +102,15 @@ MUTANTS = [
     # Lyapunov functions
     Mutant(
         "V backstepping: no integral term",
-        "offboard/control/backstepping.py",
-        "        return ChannelStep(u, u_dot, correction, 0.5 * (e * e + lam * chi * chi + e2 * e2))",
-        "        return ChannelStep(u, u_dot, correction, 0.5 * (e * e + e2 * e2))",
+        CHANNELS,
+        "lyapunov = 0.5 * (e * e + lam * chi * chi + e2 * e2)",
+        "lyapunov = 0.5 * (e * e + e2 * e2)",
     ),
     Mutant(
         "V backstepping: e' for e2",
-        "offboard/control/backstepping.py",
-        "        return ChannelStep(u, u_dot, correction, 0.5 * (e * e + lam * chi * chi + e2 * e2))",
-        "        return ChannelStep(u, u_dot, correction, 0.5 * (e * e + lam * chi * chi + e_dot * e_dot))",
+        CHANNELS,
+        "lyapunov = 0.5 * (e * e + lam * chi * chi + e2 * e2)",
+        "lyapunov = 0.5 * (e * e + lam * chi * chi + e_dot * e_dot)",
     ),
     Mutant(
         "backstepping default form",
@@ -116,19 +120,19 @@ MUTANTS = [
     ),
     Mutant(
         "V sliding mode: s^2",
-        "offboard/control/sliding_mode.py",
-        "return ChannelStep(u, u_dot, ce, 0.5 * s * s)",
-        "return ChannelStep(u, u_dot, ce, s * s)",
+        CHANNELS,
+        "return u, u_dot, ce, 0.5 * s * s",
+        "return u, u_dot, ce, s * s",
     ),
     Mutant(
         "V sliding mode: c e only",
-        "offboard/control/sliding_mode.py",
-        "return ChannelStep(u, u_dot, ce, 0.5 * s * s)",
-        "return ChannelStep(u, u_dot, ce, 0.5 * ce * ce)",
+        CHANNELS,
+        "return u, u_dot, ce, 0.5 * s * s",
+        "return u, u_dot, ce, 0.5 * ce * ce",
     ),
     Mutant(
         "V LQI: diagonal",
-        "offboard/control/feedback_linearization.py",
+        CHANNELS,
         "p00 * xi * xi + p11 * e * e + p22 * e_dot * e_dot + p01 * xi * e + p02 * xi * e_dot + p12 * e * e_dot",
         "p00 * xi * xi + p11 * e * e + p22 * e_dot * e_dot",
     ),
@@ -161,16 +165,23 @@ def apply(mutant: Mutant, tree: Path) -> bool:
     if text.count(mutant.original) != 1:
         return False
     path.write_text(text.replace(mutant.original, mutant.mutated))
+    forget_kernels(tree, EMBEDDING)  # compiled with the original code in them
     return True
 
 
 def restore(mutant: Mutant, tree: Path) -> None:
     shutil.copy2(ROOT / mutant.path, tree / mutant.path)
     # the mutant's compiled kernels must not be reused for the original source
-    cache = (tree / mutant.path).parent / "__pycache__"
-    stem = Path(mutant.path).stem
-    for stale in list(cache.glob(f"{stem}.*.nbi")) + list(cache.glob(f"{stem}.*.nbc")):
-        stale.unlink()
+    forget_kernels(tree, (mutant.path, *EMBEDDING))
+
+
+def forget_kernels(tree: Path, paths) -> None:
+    """Delete numba's cached kernels of the files ``paths``."""
+    for path in paths:
+        cache = (tree / path).parent / "__pycache__"
+        stem = Path(path).stem
+        for stale in list(cache.glob(f"{stem}.*.nbi")) + list(cache.glob(f"{stem}.*.nbc")):
+            stale.unlink()
 
 
 def run_tests(tree: Path, tests) -> tuple[bool, str]:
