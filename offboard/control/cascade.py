@@ -130,8 +130,9 @@ class CascadeLaw:
         self._arrays = (*self._estimator_arrays(), *self.mixer.kernel_arrays, self._result)
         self._step: Callable[..., None] = step.cascade_step
         self.clock = StepClock()
-        # Load the compiled step now (compiled at import, eagerly): a step on a hover, then forgotten.
-        self.update(0.0, _hover_state(params), _hover_reference())
+        # One step on a hover, then forgotten: the arrays are checked against the compiled step's
+        # signature now, not at the first step of a flight.
+        self.update(0.0, _hover_state(), _hover_reference())
         self.reset()
 
     def _estimator_arrays(self) -> tuple[np.ndarray, ...]:
@@ -314,7 +315,7 @@ class CascadeLaw:
         return self._command([float(value) for value in (*result, *theta)])
 
 
-def _hover_state(params: VehicleParams) -> State:
+def _hover_state() -> State:
     from offboard.model.state import State
 
     return State(z=1.0)
