@@ -103,6 +103,7 @@ def test_the_perturbed_plant_and_estimator_carry_the_factors(short_mission):
     assert scaled_estimator("ideal", 2.0) is None
 
 
+@pytest.mark.slow
 def test_a_nominal_run_succeeds_and_an_absurd_mass_fails(short_mission):
     nominal = run_scenario(Job(short_mission, "backstepping", "attitude", None, nominal_scenario()))
     assert nominal.success, nominal.reason

@@ -156,6 +156,7 @@ def test_the_kernels_are_compiled_with_signatures_and_cached():
         assert kernel._cache.__class__.__name__ == "FunctionCache", kernel
 
 
+@pytest.mark.slow
 def test_building_a_cascade_law_leaves_no_kernel_to_compile_at_first_flight():
     """A kernel numba compiles at its first use stalls the loop that flies it: building the laws
     must leave none of the compiled step's kernels to compile."""
