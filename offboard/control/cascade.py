@@ -13,6 +13,7 @@ Frames as in the paper (section 3): inertial ENU (z up), body FLU, ZYX Euler ang
 from __future__ import annotations
 
 import math
+import types
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -24,8 +25,6 @@ from offboard.control.base import Command
 from offboard.control.channels import ROW, Channel, StepClock, TorqueMap
 from offboard.control.estimator import EstimatorGains, make_estimator
 from offboard.control.scheduling import AXES
-from offboard.model import inversion
-from offboard.model.frames import wrap_angle
 from offboard.model.params import VehicleParams
 
 if TYPE_CHECKING:
@@ -48,8 +47,8 @@ class LawGains(Protocol):
 
 
 class Channels(dict[str, Any]):
-    """A law's channels by axis; ``own`` until one is replaced (then the law steps them from
-    Python between the compiled stages)."""
+    """A law's channels by axis; ``own`` until one is replaced (then the law runs its step's
+    source in CPython and steps them from Python)."""
 
     own = True
 
@@ -156,7 +155,8 @@ class CascadeLaw:
 
     def hold_estimates(self, hold: bool) -> None:
         """Keep the online estimates as they are (True) or learn again (False): the flight holds
-        them while landing, where ground contact is a force the estimator's model does not have."""
+        them on the ground (the take-off's first centimetres and the landing), where contact is a
+        force the estimator's model does not have."""
         if self.estimator is not None:
             self.estimator.held_still = hold
 
@@ -164,14 +164,13 @@ class CascadeLaw:
         dt = self.clock.tick(t)
         estimator = self.estimator
         self.memory[step.HELD_STILL] = estimator is not None and estimator.held_still
-        if not self.channels.own:
-            return self._update_in_python(dt, state, reference)
         px, py, pz = reference.position
         vx, vy, vz = reference.velocity
         ax, ay, az = reference.acceleration
         jx, jy, jz = reference.jerk
         snx, sny, snz = reference.snap
-        self._step(
+        run = self._step if self.channels.own else self._source_step()
+        run(
             self.memory,
             self._gains,
             self._integrals,
@@ -239,80 +238,31 @@ class CascadeLaw:
             command.force_estimate = (result[estimate + 4], result[estimate + 5], 0.0)
         return command
 
-    def _update_in_python(self, dt: float, state: State, reference: ReferencePoint) -> Command:
-        """The compiled step's stages run from Python, each channel stepped through its own
-        ``step`` (in the compiled step's order)."""
-        memory = self.memory
-        roll, pitch, yaw, p, q, r = state.roll, state.pitch, state.yaw, state.p, state.q, state.r
-        svx, svy, svz = state.vx, state.vy, state.vz
-        estimator = self.estimator
-        theta = (0.0,) * 6 if estimator is None else estimator.update(dt, roll, pitch, yaw, svx, svy, svz)
-        mass, dx, dy, dz, fx, fy = step.force_model(memory, *theta)
-        g = float(memory[step.GRAVITY])
-        ax_est, ay_est, az_est = inversion.translational_acceleration(
-            roll, pitch, yaw, memory[step.LAST_THRUST] / mass, svx, svy, svz, dx, dy, dz, fx, fy, 0.0, g
-        )
-        px, py, pz = reference.position
-        vx, vy, vz = reference.velocity
-        ax, ay, az = reference.acceleration
+    def _source_step(self) -> Callable[..., None]:
+        """The compiled step's own source run by CPython, for channels that are not the law's own
+        (a test's stand-ins): each channel call is routed, by its gains row, to the channel now
+        at that axis; the stages are their plain functions."""
+        source: Any = step.cascade_step.py_func  # type: ignore[attr-defined]
+        rows = {self._gains[i].ctypes.data: (i, axis) for i, axis in enumerate(AXES)}
+        integrals = self._integrals
         channels = self.channels
-        ux, ux_dot, _, v_x = channels["x"].step(px - state.x, vx - svx, ax - ax_est, dt)
-        uy, uy_dot, _, v_y = channels["y"].step(py - state.y, vy - svy, ay - ay_est, dt)
-        uz, uz_dot, _, v_z = channels["z"].step(pz - state.z, vz - svz, az - az_est, dt)
-        yaw_acc_d = reference.yaw_acceleration
-        z_acc, roll_d, pitch_d, roll_rate_d, pitch_rate_d, roll_acc_d, pitch_acc_d, yaw_rate_d = step.attitude_target(
-            memory,
-            ux,
-            uy,
-            uz,
-            ux_dot,
-            uy_dot,
-            uz_dot,
-            reference.acceleration,
-            reference.jerk,
-            reference.snap,
-            yaw,
-            reference.yaw_rate,
-            yaw_acc_d,
-            (svx, svy, svz),
-            (dx, dy, dz),
-            fx,
-            fy,
-            (ax_est, ay_est, az_est),
+
+        def channel_step(
+            row: Any, state: float, e: float, e_dot: float, e_ddot: float, dt: float
+        ) -> tuple[float, float, float, float, float]:
+            i, axis = rows[row.ctypes.data]
+            u, u_dot, correction, lyapunov = channels[axis].step(e, e_dot, e_ddot, dt)
+            return integrals[i], u, u_dot, correction, lyapunov  # a bound channel has stepped its own
+
+        names = dict(source.__globals__)
+        names.update(
+            channel_step=channel_step,
+            _force_model=step.force_model,
+            _attitude_target=step.attitude_target,
+            _wrench_request=step.wrench_request,
+            _targets=step.targets,
         )
-        roll_rate, pitch_rate, yaw_rate = inversion.euler_rates(roll, pitch, p, q, r)
-        yaw_d = reference.yaw
-        e_yaw = wrap_angle(yaw_d - yaw)
-        u_roll, _, c_roll, v_roll = channels["roll"].step(roll_d - roll, roll_rate_d - roll_rate, 0.0, dt)
-        u_pitch, _, c_pitch, v_pitch = channels["pitch"].step(pitch_d - pitch, pitch_rate_d - pitch_rate, 0.0, dt)
-        u_yaw, _, c_yaw, v_yaw = channels["yaw"].step(e_yaw, yaw_rate_d - yaw_rate, 0.0, dt)
-        request = step.wrench_request(
-            memory,
-            mass,
-            (roll, pitch, p, q, r),
-            (roll_rate, pitch_rate, yaw_rate),
-            -g - dz * svz,
-            z_acc,
-            roll_acc_d + u_roll,
-            pitch_acc_d + u_pitch,
-            yaw_acc_d + u_yaw,
-        )
-        achieved = self.mixer.feasible_wrench(*request)
-        memory[step.LAST_THRUST] = achieved.thrust
-        if estimator is not None:
-            estimator.hold(self.mixer.feasible_commands)
-        target = step.targets(
-            roll,
-            pitch,
-            yaw,
-            yaw_d,
-            e_yaw,
-            (roll_d, pitch_d, roll_rate_d, pitch_rate_d, yaw_rate_d),
-            (c_roll, c_pitch, c_yaw),
-        )
-        result = [1.0, *achieved[:4], *target, v_x, v_y, v_z, v_roll, v_pitch, v_yaw, float(achieved.feasible)]
-        result += [want - got for want, got in zip(request, achieved[:4], strict=True)]
-        return self._command([float(value) for value in (*result, *theta)])
+        return types.FunctionType(source.__code__, names, source.__name__)
 
 
 def _hover_state() -> State:

@@ -2,10 +2,10 @@
 compiled by numba as one call: the online estimate, the six channels, the inversions, the
 rotor limits and the targets.
 
-The step is composed of the stages below, plain functions that the compiled step inlines and
-that :class:`~offboard.control.cascade.CascadeLaw` also runs one by one in CPython when a
-channel of its is not its own (a test's held or recording channel, stepped from Python in
-between). The formulas themselves live where they did: the channels in
+The step is composed of the stages below, plain functions that the compiled step inlines. When
+a law's channel is not its own (a test's held or recording channel), the law runs this step's
+own source in CPython instead (``cascade_step.py_func``, its channel calls routed to Python
+and its stages the plain functions). The formulas have their own homes: the channels in
 :mod:`offboard.control.channels`, the inversions in :mod:`offboard.model.inversion`, the
 estimator's step in :mod:`offboard.control.estimator`, the rotor limits in ``mixers``.
 
