@@ -295,30 +295,13 @@ class ForceEstimator:
     def update(
         self, dt: float, roll: float, pitch: float, yaw: float, vx: float, vy: float, vz: float
     ) -> tuple[float, ...]:
-        _update(
-            self._state,
-            self._theta,
-            self._covariance,
-            self._spread,
-            self._limits,
-            self._motors,
-            self._speeds,
-            self._held,
-            dt,
-            roll,
-            pitch,
-            yaw,
-            vx,
-            vy,
-            vz,
-            not self.held_still,
-        )
+        _update(*self.kernel_arrays, dt, roll, pitch, yaw, vx, vy, vz, not self.held_still)
         return tuple(self._theta.tolist())
 
     @property
     def kernel_arrays(self) -> tuple[Array, Array, Array, Array, Array, Array, Array, Array]:
-        """The arrays of :func:`_update` in its order, for a numba kernel that steps the
-        estimator itself (``held_still`` is then the kernel's to honour)."""
+        """The arrays of :func:`_update` in its order (for ``update`` and for a numba kernel that
+        steps the estimator itself, which then honours ``held_still``)."""
         return (
             self._state,
             self._theta,
