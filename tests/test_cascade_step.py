@@ -4,10 +4,9 @@ functions run by CPython, and its kernels loaded when a law is built, not when i
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 
 import pytest
+from kernel_probe import kernels_compiled_at_first_use
 
 from offboard.control import cascade_step, channels, make_controller
 from offboard.missions import load_mission
@@ -160,31 +159,30 @@ def test_the_kernels_are_compiled_with_signatures_and_cached():
 def test_building_a_cascade_law_leaves_no_kernel_to_compile_at_first_flight():
     """A kernel numba compiles at its first use stalls the loop that flies it: building the laws
     must leave none of the compiled step's kernels to compile."""
-    script = """
-import math
-from numba.core.registry import CPUDispatcher
+    compiled_at_first_use, count = kernels_compiled_at_first_use(
+        setup="""
 from offboard.control import cascade_step, channels, estimator, make_controller
 from offboard.mixers import mixer
 from offboard.model import frames, inversion
 from offboard.model.params import load_params
 from offboard.model.state import State
 from offboard.trajectory.base import ReferencePoint
-modules = (cascade_step, channels, estimator, mixer, frames, inversion)
-kernels = {f"{m.__name__}.{n}": k for m in modules for n, k in vars(m).items() if isinstance(k, CPUDispatcher)}
+""",
+        modules="cascade_step, channels, estimator, mixer, frames, inversion",
+        build="""
 params = load_params("x500")
 laws = [make_controller(name, params, gains) for name, gains in (
     ("backstepping", {"form": "paper"}), ("sliding_mode", {"switching": "tanh", "estimator": {"enabled": False}}),
     ("feedback_linearization", {"estimator": {"compensate_force": True}, "feedforward_lead": 0.05}))]
-loaded = {name: len(kernel.signatures) for name, kernel in kernels.items()}
+""",
+        fly="""
 for law in laws:
     for i in range(20):
         far = 5.0 if i > 10 else 0.1
         state = State(z=1.0, x=far, vx=-far, roll=0.1 * far, p=far, yaw=3.0)
         law.update(0.004 * i, state, ReferencePoint(position=(0.0, 0.0, 2.0), jerk=(1.0, 0.0, 0.0), yaw=-3.0))
-print(sorted(name for name, kernel in kernels.items() if len(kernel.signatures) > loaded[name]) or "none", len(kernels))
-"""
-    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
-    assert run.returncode == 0, run.stderr[-2000:]
-    compiled_at_first_use, count = run.stdout.rsplit(" ", 1)
-    assert int(count) >= 10
+""",
+        timeout=300,
+    )
+    assert count >= 10
     assert compiled_at_first_use == "none"

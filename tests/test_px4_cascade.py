@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+from kernel_probe import kernels_compiled_at_first_use
 
 from offboard.control import make_controller
 from offboard.control.px4_cascade import (
@@ -357,24 +358,17 @@ def test_the_controllers_load_their_kernels_when_built_not_when_first_flown():
     """A kernel numba compiles at its first use stalls the loop that uses it (with a cold cache
     the mock vehicle fell silent for a second at the switch to OFFBOARD, and the client aborted
     for a lost link): building the controllers must leave no kernel of the cascade to compile."""
-    import subprocess
-    import sys
-
-    script = """
-from numba.core.registry import CPUDispatcher
-from offboard.control.px4_cascade import attitude, control_math, position
-kernels = {f"{m.__name__}.{n}": k for m in (attitude, control_math, position) for n, k in vars(m).items()
-           if isinstance(k, CPUDispatcher)}
-built = (attitude.AttitudeControl(), position.PositionControl())
-loaded = {name: len(kernel.signatures) for name, kernel in kernels.items()}
+    compiled_at_first_use, count = kernels_compiled_at_first_use(
+        setup="from offboard.control.px4_cascade import attitude, control_math, position",
+        modules="attitude, control_math, position",
+        build="built = (attitude.AttitudeControl(), position.PositionControl())",
+        fly="""
 built[0].update((0.9, 0.1, 0.0, 0.0))
 zero = (0.0, 0.0, 0.0)
 built[1].update(zero, zero, zero, (1.0, 2.0, 3.0), zero, zero, 0.004)
 built[1].attitude_setpoint(0.5)
-print(sorted(name for name, kernel in kernels.items() if len(kernel.signatures) > loaded[name]) or "none", len(kernels))
-"""
-    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
-    assert run.returncode == 0, run.stderr[-2000:]
-    compiled_at_first_use, count = run.stdout.rsplit(" ", 1)
-    assert int(count) >= 5
+""",
+        timeout=120,
+    )
+    assert count >= 5
     assert compiled_at_first_use == "none"
