@@ -151,6 +151,7 @@ def test_the_cost_counts_failures_and_caps_them(short_mission):
     assert evaluation_cost(ok, [], limit, effort_weight=0.05) == pytest.approx(ok.rmse + 0.05 * ok.effort)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("optimizer", ["cma", "pso"])
 def test_the_searches_descend_a_bowl_and_repeat_for_a_seed(short_mission, optimizer):
     from offboard.batch.tune import _make_search

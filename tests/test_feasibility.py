@@ -39,6 +39,7 @@ _pos = st.floats(-20.0, 20.0)
     rates=st.tuples(_rate, _rate, _rate),
     yaw=_angle,
 )
+@pytest.mark.slow
 def test_every_command_is_within_the_rotor_limits(name, pos, vel, att, rates, yaw):
     law = make_controller(name, X500)
     reference = ReferencePoint(position=(0.0, 0.0, 2.0), yaw=yaw)

@@ -137,6 +137,7 @@ def test_other_vehicle_preset_flies():
     assert log.summary()["segments"]["hover"]["position_max_error"] < 0.05
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["step", "circle", "figure8", "waypoints"])
 def test_every_bundled_mission_flies_within_its_limits(name):
     log = simulate(load_mission(name))

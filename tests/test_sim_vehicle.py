@@ -34,6 +34,7 @@ def _short_hover():
     return mission.replace(segments=mission.segments[:1], takeoff_altitude=1.0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["attitude", "rates", "actuators", "position"])
 def test_every_setpoint_mode_flies_through_the_vehicle_and_lands(mode):
     log = simulate(_short_hover(), setpoint=mode)
