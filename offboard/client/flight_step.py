@@ -75,8 +75,8 @@ class FlightStep:
         assert self.timeline is not None, "start() first"
         segment, reference = self.timeline.at(t)
         if self._hold_estimates is not None and segment != "land":
-            # Until the take-off has climbed clear, the ground carries part of the weight and
-            # holds the vehicle against the wind: a force the estimator's model does not have.
+            # Until the take-off has climbed clear, the ground carries part of the weight (and a
+            # real one resists the wind with friction): a force the estimator's model does not have.
             self._hold_estimates(segment == "takeoff" and state.z <= self.crawl_top)
         command = PX4_FLIES if self.flies_reference else self.controller.update(t, state, reference)
         crawling = segment == "land" and reference.position[2] <= self.crawl_top + 1e-6
