@@ -91,15 +91,11 @@ class CascadeLaw:
     ):
         """``channel(gains.<axis>)`` builds each axis' channel."""
         self.params = params
-        self.max_tilt = gains.max_tilt
         self.torque_map = TorqueMap(params.ixx, params.iyy, params.izz)
         self.drag_per_mass = params.linear_drag / params.mass
         self.mixer = mixers.mixer_for(params)
         self.estimator: ForceEstimator | None = make_estimator(params, gains.estimator)
         estimator = self.estimator
-        self.compensate_force = estimator is not None and estimator.gains.compensate_force
-        self.feedback_derivative = gains.feedback_derivative
-        self.feedforward_lead = gains.feedforward_lead
         memory = np.zeros(step.MEMORY)
         memory[step.MASS] = params.mass
         memory[step.GRAVITY] = params.gravity
@@ -114,7 +110,7 @@ class CascadeLaw:
         memory[step.THRUST_MIN] = self.mixer.thrust_min
         memory[step.THRUST_MAX] = self.mixer.thrust_max
         memory[step.ESTIMATED] = estimator is not None
-        memory[step.COMPENSATE_FORCE] = self.compensate_force
+        memory[step.COMPENSATE_FORCE] = estimator is not None and estimator.gains.compensate_force
         memory[step.LAST_THRUST] = params.hover_thrust
         self.memory = memory
         self.channels = Channels({axis: channel(getattr(gains, axis)) for axis in AXES})
