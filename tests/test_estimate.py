@@ -35,10 +35,10 @@ def test_a_consistent_estimate_is_left_alone():
 
 def test_an_estimator_reset_or_a_gap_restarts_the_comparison():
     filt = ConsistentVelocity(time_constant=0.5)
-    for state in _stream(0.25, seconds=2.0):
-        filt.update(state)
+    last = State()
+    for last in _stream(0.25, seconds=2.0):
+        filt.update(last)
     assert filt.offset[0] == pytest.approx(-0.25, abs=0.02)
-    last = filt._last
     jumped = filt.update(State(t=last.t + 0.008, x=last.x + 5.0, vx=1.25))  # a 5 m position reset
     assert jumped.vx == pytest.approx(1.25) and filt.offset == [0.0, 0.0, 0.0] and filt.restarts == 1
     after_gap = filt.update(State(t=last.t + 1.0, x=last.x + 6.0, vx=1.25))  # 1 s without samples

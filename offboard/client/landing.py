@@ -17,9 +17,64 @@ descent of 0.3 m/s while the vehicle lay on it.
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from offboard.model.jit import njit
+
+# the detector's memory (TouchdownDetector.memory): when the hold began (NaN: not holding), the
+# vertical speed then, and why touchdown was declared (one of the codes below)
+SINCE, SPEED_THEN, TOUCHED = range(3)
+MEMORY = 3
+NOT_YET, LAND_DETECTOR, GROUND_CONTACT = 0, 1, 2
+
+
+def touchdown_step(
+    memory: NDArray[np.float64],
+    hover_thrust: float,
+    hold_time: float,
+    gap: float,
+    max_sink: float,
+    thrust_ratio: float,
+    t: float,
+    z: float,
+    vz: float,
+    reference_z: float,
+    thrust: float,
+    on_ground: bool,
+) -> float:
+    """One step of the land segment into ``memory``; the touchdown code (``NOT_YET`` before).
+    ``thrust`` NaN: the vehicle's own controller flies, and the land detector decides."""
+    if memory[TOUCHED] != NOT_YET:
+        return memory[TOUCHED]
+    if on_ground:
+        memory[TOUCHED] = LAND_DETECTOR
+        return LAND_DETECTOR
+    pushing_down = reference_z < z - gap and thrust < thrust_ratio * hover_thrust  # False for NaN
+    since = memory[SINCE]
+    if not pushing_down or (since == since and vz < memory[SPEED_THEN] - max_sink):
+        memory[SINCE] = math.nan
+        return NOT_YET
+    if since != since:
+        since = memory[SINCE] = t
+        memory[SPEED_THEN] = vz
+    if t - since >= hold_time:
+        memory[TOUCHED] = GROUND_CONTACT
+        return GROUND_CONTACT
+    return NOT_YET
+
+
+touchdown_step_compiled = njit(
+    "float64(float64[::1], " + ", ".join(["float64"] * 10) + ", boolean)",
+    cache=True,
+    error_model="numpy",
+)(touchdown_step)
+
 
 class TouchdownDetector:
-    __slots__ = ("hover_thrust", "hold_time", "gap", "max_sink", "thrust_ratio", "_since", "_speed_then", "touched")
+    __slots__ = ("hover_thrust", "hold_time", "gap", "max_sink", "thrust_ratio", "memory", "touched")
 
     def __init__(
         self,
@@ -34,12 +89,17 @@ class TouchdownDetector:
         self.gap = gap
         self.max_sink = max_sink
         self.thrust_ratio = thrust_ratio
-        self._since: float | None = None
-        self._speed_then = 0.0  # vertical speed when the hold began
+        self.memory = np.zeros(MEMORY)
         self.touched: str = ""  # why touchdown was declared, "" before
+        self.reset()
+
+    @property
+    def settings(self) -> tuple[float, float, float, float, float]:
+        """``(hover_thrust, hold_time, gap, max_sink, thrust_ratio)``, as :func:`touchdown_step` takes them."""
+        return (self.hover_thrust, self.hold_time, self.gap, self.max_sink, self.thrust_ratio)
 
     def reset(self) -> None:
-        self._since = None
+        self.memory[:] = (math.nan, 0.0, NOT_YET)
         self.touched = ""
 
     def update(self, t: float, state, reference, thrust: float | None, on_ground: bool | None) -> bool:
@@ -47,25 +107,29 @@ class TouchdownDetector:
         None (the vehicle's own controller flies) leaves it to the land detector."""
         if self.touched:
             return True
-        if on_ground:
-            self.touched = "the vehicle's land detector reports on ground"
-            return True
-        pushing_down = (
-            thrust is not None
-            and reference.position[2] < state.z - self.gap
-            and thrust < self.thrust_ratio * self.hover_thrust
+        reference_z = reference.position[2]
+        code = touchdown_step_compiled(
+            self.memory,
+            *self.settings,
+            t,
+            state.z,
+            state.vz,
+            reference_z,
+            math.nan if thrust is None else thrust,
+            bool(on_ground),
         )
-        if not pushing_down or (self._since is not None and state.vz < self._speed_then - self.max_sink):
-            self._since = None
-            return False
-        assert thrust is not None  # pushing_down implies it
-        if self._since is None:
-            self._since = t
-            self._speed_then = state.vz
-        if t - self._since >= self.hold_time:
-            self.touched = (
-                f"ground contact: held {state.z - reference.position[2]:.2f} m above the descending "
-                f"reference at {thrust / self.hover_thrust:.0%} of hover thrust"
-            )
-            return True
-        return False
+        self.touched = touchdown_reason(code, state.z - reference_z, thrust, self.hover_thrust)
+        return bool(self.touched)
+
+
+def touchdown_reason(code: float, height: float, thrust: float | None, hover_thrust: float) -> str:
+    """Why touchdown was declared (``touchdown_step``'s ``code``; "" for none); ``height``: the
+    estimate above the reference [m]."""
+    if code == LAND_DETECTOR:
+        return "the vehicle's land detector reports on ground"
+    if code == GROUND_CONTACT and thrust is not None:
+        return (
+            f"ground contact: held {height:.2f} m above the descending "
+            f"reference at {thrust / hover_thrust:.0%} of hover thrust"
+        )
+    return ""

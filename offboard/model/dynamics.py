@@ -168,8 +168,14 @@ class Quadrotor:
     def state(self) -> State:
         """A new State (ENU/FLU, ZYX Euler angles from the internal quaternion)."""
         x, y, z, vx, vy, vz, qw, qx, qy, qz, p, q, r = self._s[:ROTORS].tolist()
-        roll, pitch, yaw = frames.quaternion_to_euler((qw, qx, qy, qz))
+        roll, pitch, yaw = frames.quaternion_to_euler_compiled((qw, qx, qy, qz))
         return State(self._t, x, y, z, vx, vy, vz, roll, pitch, yaw, p, q, r)
+
+    @property
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(state vector, packed parameters)`` as :func:`~offboard.model.kernels.integrate`
+        takes them (the state vector is the vehicle's own, stepped in place)."""
+        return self._s, self._packed
 
     @property
     def quaternion(self) -> tuple[float, float, float, float]:

@@ -164,6 +164,9 @@ def quaternion_to_euler(q: Sequence[float]) -> Vector3:
     return (roll, pitch, yaw)
 
 
+quaternion_to_euler_compiled = njit("UniTuple(float64, 3)(UniTuple(float64, 4))", **_COMPILED)(quaternion_to_euler)
+
+
 def quaternion_multiply(a: Sequence[float], b: Sequence[float]) -> Quaternion:
     """Hamilton product a * b (apply b first, then a)."""
     aw, ax, ay, az = a

@@ -33,6 +33,8 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from offboard.model.jit import njit
+
 if TYPE_CHECKING:
     from offboard.model.state import State
 
@@ -47,14 +49,26 @@ MIN_HEIGHT_FT = 10.0
 BLOCK = 4096  # turbulence samples drawn at a time
 
 
+def drag_force(
+    wx: float, wy: float, wz: float, vx: float, vy: float, vz: float, linear_drag: float, drag_area: float
+) -> tuple[float, float, float]:
+    """ENU force [N] on a vehicle with velocity ``v*`` in air moving at ``w*`` (ENU [m/s])."""
+    rx, ry, rz = wx - vx, wy - vy, wz - vz
+    k = 0.5 * AIR_DENSITY * drag_area * math.sqrt(rx * rx + ry * ry + rz * rz)
+    return (k * rx + linear_drag * wx, k * ry + linear_drag * wy, k * rz + linear_drag * wz)
+
+
+drag_force_compiled = njit("UniTuple(float64, 3)(" + ", ".join(["float64"] * 8) + ")", cache=True, error_model="numpy")(
+    drag_force
+)
+
+
 def air_drag_force(
     air: Sequence[float], state: State, linear_drag: float, drag_area: float
 ) -> tuple[float, float, float]:
-    """ENU force [N] on a vehicle with velocity ``state.v*`` in air moving at ``air`` (ENU [m/s])."""
+    """:func:`drag_force` on a vehicle in ``state`` in air moving at ``air`` (ENU [m/s])."""
     wx, wy, wz = air
-    rx, ry, rz = wx - state.vx, wy - state.vy, wz - state.vz
-    k = 0.5 * AIR_DENSITY * drag_area * math.sqrt(rx * rx + ry * ry + rz * rz)
-    return (k * rx + linear_drag * wx, k * ry + linear_drag * wy, k * rz + linear_drag * wz)
+    return drag_force_compiled(wx, wy, wz, state.vx, state.vy, state.vz, linear_drag, drag_area)
 
 
 # The levels as a Literal for pydantic; a type checker cannot build a Literal from a tuple
