@@ -217,7 +217,7 @@ def simulate(
     rate = float(control_rate_hz or mission.control_rate_hz)
     substeps = _substeps(physics_dt, rate)
     control_dt = substeps * physics_dt
-    law = _mission_law(mission, controller)
+    law = mission_law(mission, controller)
     nominal = mission.vehicle
     plant = plant_params or nominal
     mixer = mixer_for(nominal)
@@ -346,7 +346,8 @@ def _describe(thing):
     return describe() if describe is not None else asdict(thing)
 
 
-def _mission_law(mission, controller):
+def mission_law(mission, controller):
+    """:func:`make_mission_controller`, its error naming the mission."""
     try:
         return make_mission_controller(mission, controller)
     except InputError as error:

@@ -73,7 +73,7 @@ def fly_vehicle(
     """Fly ``mission`` with setpoint ``mode`` through the mock vehicle's autopilot (see the
     module docstring); arguments as ``offboard.sim.simulate``."""
     from offboard.link.setpoints import AttitudeLoop, NonFiniteCommand, SetpointEncoder
-    from offboard.sim import _mission_law, finish_run
+    from offboard.sim import finish_run, mission_law
     from offboard.vehicle.autopilot import NavState
     from offboard.vehicle.setpoint_decoding import InvalidSetpoint
     from offboard.vehicle.simulation import SimulatedVehicle
@@ -81,7 +81,7 @@ def fly_vehicle(
     if not (math.isfinite(latency) and 0.0 <= latency <= 1.0):
         raise InputError(f"latency {latency!r}: expected 0..1 s")
     rate = float(control_rate_hz or mission.control_rate_hz)
-    law = _mission_law(mission, controller)
+    law = mission_law(mission, controller)
     nominal = mission.vehicle
     plant = plant_params or nominal
     if estimator is not None:

@@ -137,6 +137,12 @@ class CascadeLaw:
         return (np.zeros(16), np.zeros(6), np.zeros((6, 6)), *(np.zeros(n) for n in (6, 4, 1, rotors, rotors)))
 
     @property
+    def kernel_arrays(self) -> tuple[np.ndarray, ...]:
+        """The arrays of :func:`~offboard.control.cascade_step.cascade_step` in its order, up to
+        ``result`` (the law's own, stepped in place): for a kernel that runs the law itself."""
+        return (self.memory, self._gains, self._integrals, *self._arrays)
+
+    @property
     def last_thrust(self) -> float:
         """The thrust the rotors gave at the last step [N] (the acceleration estimate's)."""
         return float(self.memory[step.LAST_THRUST])

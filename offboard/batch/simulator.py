@@ -1,0 +1,469 @@
+"""The batch simulator: many vehicles flying one mission in ``torques`` mode, stepped together in
+one compiled call, a thread per core over the vehicles.
+
+    runs = simulate_batch(mission, [BatchVehicle(plant=heavier), BatchVehicle(wind=(3, 0, 0), seed=4)])
+    runs[0].column("x"), runs[0].outcome, runs[0].touchdown        # what simulate() flew, per vehicle
+
+Each vehicle is what ``offboard.sim.simulate(mission, setpoint="torques", ...)`` flies with the
+same arguments, and the loop over control steps is that function's loop, step for step: the
+estimate (the true state plus the vehicle's sensor noise, drawn as ``simulate`` draws it), the
+velocity filter (``offboard.estimate.velocity_offset``), the reference (``timeline.at`` sampled
+once per batch), the estimator hold of the take-off and the landing, the law
+(``offboard.control.cascade_step.cascade_step``), the vehicle's mixer, the touchdown detector
+(``offboard.client.landing.touchdown_step``), the divergence checks, the wind's drag
+(``offboard.model.wind.drag_force``) and the plant's RK4 (``offboard.model.kernels.integrate``).
+Every one of those is the compiled form of the one function the scalar path calls; the vehicles'
+laws, plants and filters are built by the scalar path's own constructors and their arrays
+stacked. ``tests/test_batch_simulator.py`` checks a batch against ``simulate`` to 1e-9.
+
+What a batch does not fly: the laws that are not the section 4 cascade (``pid``), the vehicle
+setpoint modes (their autopilot and link run through ``simulate``), and winds without an
+``air_velocity(t)`` (a force model of the state alone).
+
+The trace of a run (:data:`TRACE_COLUMNS`, one row per control step flown, as ``flight.csv``
+names them) holds the true state, the law's thrust and torques, the motor commands and the
+online estimate.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numba import prange
+
+from offboard.client.landing import GROUND_CONTACT, LAND_DETECTOR, touchdown_reason
+from offboard.client.landing import touchdown_step_compiled as touchdown_step
+from offboard.control import cascade_step as law_step
+from offboard.errors import InputError
+from offboard.estimate import OFFSET
+from offboard.estimate import velocity_offset_compiled as velocity_offset
+from offboard.log_layout import COMMAND_COLUMNS, ESTIMATE_COLUMNS
+from offboard.mixers.mixer import _feasible_kernel as feasible_kernel
+from offboard.model.frames import quaternion_to_euler_compiled as quaternion_to_euler
+from offboard.model.jit import njit
+from offboard.model.kernels import integrate
+from offboard.model.state import STATE_FIELDS
+from offboard.model.wind import drag_force_compiled as drag_force
+
+FLEW_TIMELINE, TOUCHED_DOWN, NOT_FINITE, LEFT_VOLUME = range(4)
+OUTCOMES = ("flew the timeline", "touched down", "the law's request was not finite", "left the flight volume")
+TRACE_COLUMNS = ("t", *STATE_FIELDS, *COMMAND_COLUMNS[:4], *ESTIMATE_COLUMNS[:6])
+_MOTORS = len(TRACE_COLUMNS)  # the motor commands follow
+DEFAULT_CHUNK = 64  # vehicles per compiled call: the traces of a chunk are in memory at once
+
+
+@dataclass(frozen=True)
+class BatchVehicle:
+    """One vehicle of a batch, as the arguments of ``simulate`` would fly it: the plant (None: the
+    mission's vehicle), the law's gains (None: the mission's), the wind (a ``Wind``, a
+    ``WindField``, an ENU air velocity or None: the mission's), the sensor noise, the seed."""
+
+    plant: Any = None
+    gains: dict | None = None
+    wind: Any = None
+    sensor_noise: Any = None
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class BatchRun:
+    """What one vehicle flew: its trace (:data:`TRACE_COLUMNS` then ``motor_1``...), the segment
+    of each row, how the flight ended (``OUTCOMES[outcome]``) and the touchdown detector's reason
+    ("" without touchdown)."""
+
+    columns: tuple[str, ...]
+    trace: np.ndarray
+    segments: list[str]
+    outcome: int
+    touchdown: str
+
+    def column(self, name: str) -> np.ndarray:
+        return self.trace[:, self.columns.index(name)]
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def fly_vehicles(
+    memory: Any,
+    gains: Any,
+    integrals: Any,
+    estimator_state: Any,
+    theta: Any,
+    covariance: Any,
+    prior: Any,
+    limits: Any,
+    estimator_motors: Any,
+    speeds: Any,
+    held: Any,
+    pinv: Any,
+    effectiveness: Any,
+    thrust_model: Any,
+    request: Any,
+    commands: Any,
+    result: Any,
+    max_dt: Any,
+    plant_request: Any,
+    plant_commands: Any,
+    s: Any,
+    packed: Any,
+    scratch: Any,
+    force: Any,
+    torque: Any,
+    velocity_memory: Any,
+    velocity_settings: Any,
+    touchdown_memory: Any,
+    touchdown_settings: Any,
+    reference: Any,
+    segments: Any,
+    takeoff: int,
+    land: int,
+    crawl_top: float,
+    control_dt: float,
+    physics_dt: float,
+    substeps: int,
+    noise: Any,
+    air: Any,
+    windy: Any,
+    linear_drag: Any,
+    drag_area: Any,
+    trace: Any,
+    rows: Any,
+    outcome: Any,
+) -> None:
+    """``offboard.sim.simulate``'s torques-mode loop for every vehicle (first axis of each array)."""
+    vs = velocity_settings
+    ts = touchdown_settings
+    for i in prange(memory.shape[0]):
+        si = s[i]
+        vm = velocity_memory[i]
+        estimated = memory[i, law_step.ESTIMATED] != 0.0
+        held_still = False
+        last_t = 0.0
+        clock_started = False
+        outcome[i] = FLEW_TIMELINE
+        rows[i] = 0
+        for k in range(reference.shape[0]):
+            t = k * control_dt
+            x, y, z, vx, vy, vz = si[0], si[1], si[2], si[3], si[4], si[5]
+            roll, pitch, yaw = quaternion_to_euler((si[6], si[7], si[8], si[9]))
+            p, q, r = si[10], si[11], si[12]
+            n = noise[i, k]
+            sx, sy, sz, svx, svy, svz = x + n[0], y + n[1], z + n[2], vx + n[3], vy + n[4], vz + n[5]
+            sroll, spitch, syaw, sp, sq, sr = roll + n[6], pitch + n[7], yaw + n[8], p + n[9], q + n[10], r + n[11]
+            if velocity_offset(vm, vs[0], vs[1], vs[2], vs[3], t, sx, sy, sz, svx, svy, svz):
+                svx += vm[OFFSET]
+                svy += vm[OFFSET + 1]
+                svz += vm[OFFSET + 2]
+            segment = segments[k]
+            if segment != land:
+                held_still = segment == takeoff and sz <= crawl_top
+            # the law's StepClock
+            dt = 0.0
+            if clock_started and t > last_t:
+                dt = t - last_t
+                if not dt < max_dt[i]:
+                    dt = max_dt[i]
+            last_t = t
+            clock_started = True
+            memory[i, law_step.HELD_STILL] = 1.0 if estimated and held_still else 0.0
+            g = reference[k]
+            law_step.cascade_step(
+                memory[i],
+                gains[i],
+                integrals[i],
+                estimator_state[i],
+                theta[i],
+                covariance[i],
+                prior[i],
+                limits[i],
+                estimator_motors[i],
+                speeds[i],
+                held[i],
+                pinv[i],
+                effectiveness[i],
+                thrust_model[i],
+                request[i],
+                commands[i],
+                result[i],
+                dt,
+                sx,
+                sy,
+                sz,
+                svx,
+                svy,
+                svz,
+                sroll,
+                spitch,
+                syaw,
+                sp,
+                sq,
+                sr,
+                g[0],
+                g[1],
+                g[2],
+                g[3],
+                g[4],
+                g[5],
+                g[6],
+                g[7],
+                g[8],
+                g[9],
+                g[10],
+                g[11],
+                g[12],
+                g[13],
+                g[14],
+                g[15],
+                g[16],
+                g[17],
+            )
+            res = result[i]
+            if res[law_step.FINITE] == 0.0:
+                outcome[i] = NOT_FINITE
+                break
+            thrust = res[law_step.THRUST]
+            pr = plant_request[i]
+            pr[0] = thrust
+            pr[1] = res[law_step.TORQUE]
+            pr[2] = res[law_step.TORQUE + 1]
+            pr[3] = res[law_step.TORQUE + 2]
+            pc = plant_commands[i]
+            feasible_kernel(
+                pinv[i],
+                effectiveness[i],
+                thrust_model[i],
+                memory[i, law_step.THRUST_MIN],
+                memory[i, law_step.THRUST_MAX],
+                pr,
+                pc,
+            )
+            row = trace[i, k]
+            row[0] = t
+            row[1], row[2], row[3], row[4], row[5], row[6] = x, y, z, vx, vy, vz
+            row[7], row[8], row[9], row[10], row[11], row[12] = roll, pitch, yaw, p, q, r
+            for j in range(4):
+                row[13 + j] = pr[j]
+            for j in range(6):
+                row[17 + j] = res[law_step.ESTIMATE + j]
+            for j in range(pc.shape[0]):
+                row[_MOTORS + j] = pc[j]
+            rows[i] = k + 1
+            if segment == land:
+                held_still = True
+                if touchdown_step(
+                    touchdown_memory[i], ts[0], ts[1], ts[2], ts[3], ts[4], t, sz, svz, g[2], thrust, False
+                ):
+                    outcome[i] = TOUCHED_DOWN
+                    break
+            if abs(x) + abs(y) + abs(z) > 1e3 or not np.isfinite(x + roll + p):
+                outcome[i] = LEFT_VOLUME
+                break
+            f = force[i]
+            if windy[i]:
+                w = air[i, k]
+                f[0], f[1], f[2] = drag_force(w[0], w[1], w[2], vx, vy, vz, linear_drag[i], drag_area[i])
+            integrate(si, packed[i], pc, f, torque[i], physics_dt, substeps, scratch[i])
+
+
+def _air_model(mission, wind, seed: int):
+    """The wind ``simulate`` would fly for these arguments (None: still air)."""
+    from offboard.sim import Wind
+
+    if wind is None and mission.wind is not None:
+        from offboard.model.wind import WindField
+
+        return WindField(mission.wind, seed)
+    if wind is None or hasattr(wind, "force"):
+        if wind is not None and not hasattr(wind, "air_velocity"):
+            raise InputError(f"wind {type(wind).__name__}: the batch simulator needs its air_velocity(t)")
+        return wind
+    east, north, up = wind
+    return Wind(velocity=(float(east), float(north), float(up)))
+
+
+class _Vehicles:
+    """The scalar path's objects of each vehicle of a chunk and their arrays, stacked."""
+
+    def __init__(self, mission, controller, vehicles: Sequence[BatchVehicle], timeline, steps: int, control_dt: float):
+        from offboard.client.flight_step import FlightStep
+        from offboard.control.cascade import CascadeLaw
+        from offboard.model.dynamics import Quadrotor
+        from offboard.model.state import State
+        from offboard.sim import mission_law
+
+        nominal = mission.vehicle
+        laws, plants, flights, noises = [], [], [], []
+        airs: list[Any] = []
+        self.windy = np.zeros(len(vehicles), dtype=np.bool_)
+        self.linear_drag = np.zeros(len(vehicles))
+        self.drag_area = np.zeros(len(vehicles))
+        for i, vehicle in enumerate(vehicles):
+            flown = mission if vehicle.gains is None else mission.replace(gains=dict(vehicle.gains))
+            law = mission_law(flown, controller)
+            if not isinstance(law, CascadeLaw) or not law.channels.own:
+                raise InputError(
+                    f"vehicle {i}: the batch simulator flies the section 4 cascade laws "
+                    f"(backstepping, sliding_mode, feedback_linearization), not {getattr(law, 'name', law)!r}"
+                )
+            plant = vehicle.plant or nominal
+            if len(plant.rotors) != len(nominal.rotors):
+                raise InputError(
+                    f"vehicle {i}: {len(plant.rotors)} rotors, the mission's vehicle has {len(nominal.rotors)}"
+                )
+            flight = FlightStep(law, nominal)
+            flight.start(timeline, mission.land.crawl_height)
+            laws.append(law)
+            plants.append(Quadrotor(plant, State(), ground=True))
+            flights.append(flight)
+            stds = None if vehicle.sensor_noise is None else vehicle.sensor_noise.stds()
+            noises.append(
+                np.zeros((steps, 12))
+                if stds is None
+                else np.random.default_rng(vehicle.seed).standard_normal((steps, 12)) * stds
+            )
+            air = _air_model(mission, vehicle.wind, vehicle.seed)
+            if air is not None:
+                self.windy[i] = True
+                self.linear_drag[i] = plant.linear_drag
+                self.drag_area[i] = air.drag_area
+                airs.append([air.air_velocity(k * control_dt) for k in range(steps)])
+            else:
+                airs.append(np.zeros((steps, 3)))
+        self.law_arrays = [np.stack(parts) for parts in zip(*(law.kernel_arrays for law in laws), strict=True)]
+        self.law_arrays[12].setflags(write=False)  # the mixer's effectiveness, read-only as the step takes it
+        self.max_dt = np.array([law.clock.max_dt for law in laws])
+        rotors = len(nominal.rotors)
+        self.plant_request = np.zeros((len(vehicles), 4))
+        self.plant_commands = np.zeros((len(vehicles), rotors))
+        states, packed = zip(*(plant.kernel_arrays for plant in plants), strict=True)
+        self.s = np.stack(states)
+        self.packed = np.stack(packed)
+        self.scratch = np.zeros((len(vehicles), 6, self.s.shape[1]))
+        self.force = np.zeros((len(vehicles), 3))
+        self.torque = np.zeros((len(vehicles), 3))
+        velocity_filters = [flight.velocity_filter for flight in flights if flight.velocity_filter is not None]
+        self.velocity_memory = np.stack([f.memory for f in velocity_filters])
+        self.velocity_settings = np.array(velocity_filters[0].settings)
+        self.touchdown_memory = np.stack([flight.touchdown.memory for flight in flights])
+        self.touchdown_settings = np.array(flights[0].touchdown.settings)
+        self.hover_thrust = flights[0].touchdown.hover_thrust
+        self.noise = np.stack(noises)
+        self.air = np.array(airs, dtype=float).reshape(len(vehicles), steps, 3)
+        self.trace = np.full((len(vehicles), steps, _MOTORS + rotors), np.nan)
+        self.rows = np.zeros(len(vehicles), dtype=np.int64)
+        self.outcome = np.zeros(len(vehicles), dtype=np.int64)
+
+
+def reference_table(timeline, steps: int, control_dt: float) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """``timeline.at(k control_dt)`` for each control step: the reference as rows of
+    ``ReferencePoint`` fields (18 floats), each row's segment as an index into the names."""
+    table = np.zeros((steps, 18))
+    codes = np.zeros(steps, dtype=np.int64)
+    names: list[str] = []
+    for k in range(steps):
+        segment, point = timeline.at(k * control_dt)
+        if segment not in names:
+            names.append(segment)
+        codes[k] = names.index(segment)
+        table[k] = (
+            *point.position,
+            *point.velocity,
+            *point.acceleration,
+            *point.jerk,
+            *point.snap,
+            point.yaw,
+            point.yaw_rate,
+            point.yaw_acceleration,
+        )
+    return table, codes, names
+
+
+def simulate_batch(
+    mission,
+    vehicles: Sequence[BatchVehicle],
+    controller: str | None = None,
+    physics_dt: float = 1e-3,
+    control_rate_hz: float | None = None,
+    start_yaw: float = 0.0,
+    chunk: int = DEFAULT_CHUNK,
+    reduce: Callable[[BatchRun], Any] | None = None,
+) -> list:
+    """Fly every vehicle (see the module docstring); returns ``reduce(run)`` of each
+    :class:`BatchRun` in order (default: the run). ``chunk`` vehicles fly per compiled call."""
+    from offboard.sim import _substeps
+
+    if not vehicles:
+        return []
+    if not (isinstance(chunk, int) and chunk >= 1):
+        raise InputError(f"chunk {chunk!r}: expected a whole number >= 1")
+    rate = float(control_rate_hz or mission.control_rate_hz)
+    substeps = _substeps(physics_dt, rate)
+    control_dt = substeps * physics_dt
+    timeline = mission.timeline((0.0, 0.0, 0.0), start_yaw)
+    steps = int(math.floor(timeline.duration / control_dt + 1e-9)) + 1
+    table, codes, names = reference_table(timeline, steps, control_dt)
+    takeoff = names.index("takeoff") if "takeoff" in names else -1
+    land = names.index("land") if "land" in names else -1
+    columns = (*TRACE_COLUMNS, *(f"motor_{j + 1}" for j in range(len(mission.vehicle.rotors))))
+    out: list = []
+    for first in range(0, len(vehicles), chunk):
+        group = _Vehicles(mission, controller, vehicles[first : first + chunk], timeline, steps, control_dt)
+        fly_vehicles(  # type: ignore[call-arg]
+            *group.law_arrays,  # type: ignore[arg-type]
+            group.max_dt,
+            group.plant_request,
+            group.plant_commands,
+            group.s,
+            group.packed,
+            group.scratch,
+            group.force,
+            group.torque,
+            group.velocity_memory,
+            group.velocity_settings,
+            group.touchdown_memory,
+            group.touchdown_settings,
+            table,
+            codes,
+            takeoff,
+            land,
+            float(mission.land.crawl_height),
+            control_dt,
+            physics_dt,
+            substeps,
+            group.noise,
+            group.air,
+            group.windy,
+            group.linear_drag,
+            group.drag_area,
+            group.trace,
+            group.rows,
+            group.outcome,
+        )
+        for i in range(len(group.rows)):
+            n = int(group.rows[i])
+            trace = group.trace[i, :n]
+            touched = ""
+            if group.outcome[i] == TOUCHED_DOWN:
+                code = group.touchdown_memory[i, 2]
+                last = trace[-1]
+                height = float(last[3] + group.noise[i, n - 1, 2] - table[n - 1, 2])
+                touched = touchdown_reason(code, height, float(last[13]), group.hover_thrust)
+            run = BatchRun(columns, trace, [names[c] for c in codes[:n]], int(group.outcome[i]), touched)
+            out.append(run if reduce is None else reduce(run))
+    return out
+
+
+__all__ = [
+    "GROUND_CONTACT",
+    "LAND_DETECTOR",
+    "OUTCOMES",
+    "TRACE_COLUMNS",
+    "BatchRun",
+    "BatchVehicle",
+    "fly_vehicles",
+    "reference_table",
+    "simulate_batch",
+]
