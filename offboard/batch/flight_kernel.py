@@ -1,0 +1,210 @@
+"""The batch simulator's loop (:mod:`offboard.batch.simulator`), compiled: ``offboard.sim.simulate``'s
+torques-mode loop over every vehicle of a chunk, a numba thread per core over the vehicles, each
+step made of the compiled form of the function the scalar loop calls for it."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numba import prange
+
+from offboard.client.landing import touchdown_step_compiled as touchdown_step
+from offboard.control import cascade_step as law_step
+from offboard.estimate import OFFSET
+from offboard.estimate import velocity_offset_compiled as velocity_offset
+from offboard.log_layout import COMMAND_COLUMNS, ESTIMATE_COLUMNS
+from offboard.mixers.mixer import _feasible_kernel as feasible_kernel
+from offboard.model.frames import quaternion_to_euler_compiled as quaternion_to_euler
+from offboard.model.jit import njit
+from offboard.model.kernels import integrate
+from offboard.model.state import STATE_FIELDS
+from offboard.model.wind import drag_force_compiled as drag_force
+
+FLEW_TIMELINE, TOUCHED_DOWN, NOT_FINITE, LEFT_VOLUME = range(4)
+OUTCOMES = ("flew the timeline", "touched down", "the law's request was not finite", "left the flight volume")
+TRACE_COLUMNS = ("t", *STATE_FIELDS, *COMMAND_COLUMNS[:4], *ESTIMATE_COLUMNS[:6])
+MOTORS = len(TRACE_COLUMNS)  # the motor commands follow
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def fly_vehicles(
+    memory: Any,
+    gains: Any,
+    integrals: Any,
+    estimator_state: Any,
+    theta: Any,
+    covariance: Any,
+    prior: Any,
+    limits: Any,
+    estimator_motors: Any,
+    speeds: Any,
+    held: Any,
+    pinv: Any,
+    effectiveness: Any,
+    thrust_model: Any,
+    request: Any,
+    commands: Any,
+    result: Any,
+    max_dt: Any,
+    plant_request: Any,
+    plant_commands: Any,
+    s: Any,
+    packed: Any,
+    scratch: Any,
+    force: Any,
+    torque: Any,
+    velocity_memory: Any,
+    velocity_settings: Any,
+    touchdown_memory: Any,
+    touchdown_settings: Any,
+    reference: Any,
+    segments: Any,
+    takeoff: int,
+    land: int,
+    crawl_top: float,
+    control_dt: float,
+    physics_dt: float,
+    substeps: int,
+    noise: Any,
+    air: Any,
+    windy: Any,
+    linear_drag: Any,
+    drag_area: Any,
+    trace: Any,
+    rows: Any,
+    outcome: Any,
+) -> None:
+    """``offboard.sim.simulate``'s torques-mode loop for every vehicle (first axis of each array)."""
+    vs = velocity_settings
+    ts = touchdown_settings
+    for i in prange(memory.shape[0]):
+        si = s[i]
+        vm = velocity_memory[i]
+        estimated = memory[i, law_step.ESTIMATED] != 0.0
+        held_still = False
+        last_t = 0.0
+        clock_started = False
+        outcome[i] = FLEW_TIMELINE
+        rows[i] = 0
+        for k in range(reference.shape[0]):
+            t = k * control_dt
+            x, y, z, vx, vy, vz = si[0], si[1], si[2], si[3], si[4], si[5]
+            roll, pitch, yaw = quaternion_to_euler((si[6], si[7], si[8], si[9]))
+            p, q, r = si[10], si[11], si[12]
+            n = noise[i, k]
+            sx, sy, sz, svx, svy, svz = x + n[0], y + n[1], z + n[2], vx + n[3], vy + n[4], vz + n[5]
+            sroll, spitch, syaw, sp, sq, sr = roll + n[6], pitch + n[7], yaw + n[8], p + n[9], q + n[10], r + n[11]
+            if velocity_offset(vm, vs[0], vs[1], vs[2], vs[3], t, sx, sy, sz, svx, svy, svz):
+                svx += vm[OFFSET]
+                svy += vm[OFFSET + 1]
+                svz += vm[OFFSET + 2]
+            segment = segments[k]
+            if segment != land:
+                held_still = segment == takeoff and sz <= crawl_top
+            # the law's StepClock
+            dt = 0.0
+            if clock_started and t > last_t:
+                dt = t - last_t
+                if not dt < max_dt[i]:
+                    dt = max_dt[i]
+            last_t = t
+            clock_started = True
+            memory[i, law_step.HELD_STILL] = 1.0 if estimated and held_still else 0.0
+            g = reference[k]
+            law_step.cascade_step(
+                memory[i],
+                gains[i],
+                integrals[i],
+                estimator_state[i],
+                theta[i],
+                covariance[i],
+                prior[i],
+                limits[i],
+                estimator_motors[i],
+                speeds[i],
+                held[i],
+                pinv[i],
+                effectiveness[i],
+                thrust_model[i],
+                request[i],
+                commands[i],
+                result[i],
+                dt,
+                sx,
+                sy,
+                sz,
+                svx,
+                svy,
+                svz,
+                sroll,
+                spitch,
+                syaw,
+                sp,
+                sq,
+                sr,
+                g[0],
+                g[1],
+                g[2],
+                g[3],
+                g[4],
+                g[5],
+                g[6],
+                g[7],
+                g[8],
+                g[9],
+                g[10],
+                g[11],
+                g[12],
+                g[13],
+                g[14],
+                g[15],
+                g[16],
+                g[17],
+            )
+            res = result[i]
+            if res[law_step.FINITE] == 0.0:
+                outcome[i] = NOT_FINITE
+                break
+            thrust = res[law_step.THRUST]
+            pr = plant_request[i]
+            pr[0] = thrust
+            pr[1] = res[law_step.TORQUE]
+            pr[2] = res[law_step.TORQUE + 1]
+            pr[3] = res[law_step.TORQUE + 2]
+            pc = plant_commands[i]
+            feasible_kernel(
+                pinv[i],
+                effectiveness[i],
+                thrust_model[i],
+                memory[i, law_step.THRUST_MIN],
+                memory[i, law_step.THRUST_MAX],
+                pr,
+                pc,
+            )
+            row = trace[i, k]
+            row[0] = t
+            row[1], row[2], row[3], row[4], row[5], row[6] = x, y, z, vx, vy, vz
+            row[7], row[8], row[9], row[10], row[11], row[12] = roll, pitch, yaw, p, q, r
+            for j in range(4):
+                row[13 + j] = pr[j]
+            for j in range(6):
+                row[17 + j] = res[law_step.ESTIMATE + j]
+            for j in range(pc.shape[0]):
+                row[MOTORS + j] = pc[j]
+            rows[i] = k + 1
+            if segment == land:
+                held_still = True
+                if touchdown_step(
+                    touchdown_memory[i], ts[0], ts[1], ts[2], ts[3], ts[4], t, sz, svz, g[2], thrust, False
+                ):
+                    outcome[i] = TOUCHED_DOWN
+                    break
+            if abs(x) + abs(y) + abs(z) > 1e3 or not np.isfinite(x + roll + p):
+                outcome[i] = LEFT_VOLUME
+                break
+            f = force[i]
+            if windy[i]:
+                w = air[i, k]
+                f[0], f[1], f[2] = drag_force(w[0], w[1], w[2], vx, vy, vz, linear_drag[i], drag_area[i])
+            integrate(si, packed[i], pc, f, torque[i], physics_dt, substeps, scratch[i])
