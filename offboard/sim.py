@@ -40,6 +40,7 @@ from offboard.client.flight_step import FlightStep
 from offboard.errors import InputError
 from offboard.log import FlightLog
 from offboard.missions.schema import SETPOINT_MODES as MISSION_SETPOINTS
+from offboard.model.frames import tilt_angles
 from offboard.model.state import State
 from offboard.model.wind import air_drag_force
 from offboard.setpoint_modes import SIMULATED_SETPOINTS
@@ -359,13 +360,7 @@ def _meta(mission, log, law, plant, timeline, t, wall, steady, diverged, touched
     values = log.array()
     columns = log.layout.numeric_columns
     worst_error = float(np.max(values[:, columns.index("error")]))
-    worst_tilt = float(
-        np.max(
-            np.arccos(
-                np.clip(np.cos(values[:, columns.index("roll")]) * np.cos(values[:, columns.index("pitch")]), -1.0, 1.0)
-            )
-        )
-    )
+    worst_tilt = float(np.max(tilt_angles(values[:, columns.index("roll")], values[:, columns.index("pitch")])))
     exceeded = [
         name
         for name, value, limit in (

@@ -10,7 +10,8 @@ import pytest
 from test_batch import SHORT_MISSION
 
 from offboard.batch import ScenarioConfig, open_backend, run_batch, sample_scenarios, summarize
-from offboard.batch.runner import SerialBackend
+from offboard.batch.run import Job, run_scenario
+from offboard.batch.runner import SerialBackend, fly_jobs
 from offboard.batch.tune import GainSpace, Tuner
 from offboard.cli import main
 from offboard.missions import load_mission
@@ -47,6 +48,33 @@ def test_process_pool_dask_and_in_process_agree_run_for_run(short_path):
     assert _comparable(dasked) == _comparable(pooled)
     assert [r.index for r in pooled] == [0, 1, 2, 3]
     assert len({r.rmse for r in pooled}) == 4  # the scenarios differ, and so do their flights
+
+
+def test_torques_batches_fly_together_as_each_run_alone(short_path):
+    """The batch simulator's results (in process and on Dask) are run_scenario's, job for job,
+    with the vehicle setpoint modes' jobs kept in their places."""
+    distributed = pytest.importorskip("dask.distributed")
+    mission = load_mission(short_path)
+    scenarios = sample_scenarios(ScenarioConfig(), 5, seed=8)
+    jobs = [
+        Job(mission, "backstepping", "torques" if i != 2 else "attitude", None, scenario)
+        for i, scenario in enumerate(scenarios)
+    ]
+    alone = [run_scenario(job) for job in jobs]
+    seen = []
+    with open_backend(workers=1) as backend:
+        together = fly_jobs(backend, jobs, lambda done, total: seen.append((done, total)))
+    assert seen[-1] == (5, 5) and [done for done, _ in seen] == sorted(done for done, _ in seen)
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1", dashboard_address=None
+        ) as cluster,
+        open_backend(scheduler=cluster.scheduler_address) as backend,
+    ):
+        dasked = fly_jobs(backend, jobs)
+    assert _comparable(together) == _comparable(alone)
+    assert _comparable(dasked) == _comparable(alone)
+    assert len({r.rmse for r in together}) == 5
 
 
 class _InterruptedAfter(SerialBackend):

@@ -27,7 +27,7 @@ TRACE_COLUMNS = ("t", *STATE_FIELDS, *COMMAND_COLUMNS[:4], *ESTIMATE_COLUMNS[:6]
 MOTORS = len(TRACE_COLUMNS)  # the motor commands follow
 
 
-@njit(parallel=True, cache=True, error_model="numpy")
+@njit(parallel=True, nogil=True, cache=True, error_model="numpy")
 def fly_vehicles(
     memory: Any,
     gains: Any,

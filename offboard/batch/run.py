@@ -19,12 +19,14 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
 
 from offboard.batch.scenario import Scenario
+from offboard.model.frames import tilt_angles
 
 UNTRACKED_SEGMENTS = ("takeoff", "land")
 _NOISE_FIELDS = (
@@ -161,24 +163,31 @@ def flown_mission(mission, controller: str, gains: dict | None):
 
 
 def log_metrics(log) -> dict:
-    """``rmse`` and ``max_error`` of what the law flew against (the estimate's distance to the
-    reference, ``seen_error``, through the vehicle; the state's in ``torques`` mode) [m],
-    ``true_rmse`` of the true state [m] (estimator errors included), ``effort`` [1/s]."""
+    """:func:`track_metrics` of a flight log: what the law flew against is the estimate's
+    distance to the reference (``seen_error``) through the vehicle, the state's in ``torques`` mode."""
     values = log.array()
     columns = log.layout.numeric_columns
     seen = columns.index("seen_error") if "seen_error" in columns else columns.index("error")
-    tracked = ~np.isin(np.array(log.segments), UNTRACKED_SEGMENTS)
+    motors = values[:, [i for i, c in enumerate(columns) if c.startswith("motor_")]]
+    return track_metrics(
+        values[:, seen], values[:, columns.index("error")], motors, log.segments, log.meta.get("control_rate_hz", 250.0)
+    )
+
+
+def track_metrics(seen_error, true_error, motors, segments, control_rate_hz: float) -> dict:
+    """``rmse`` of ``seen_error`` over the tracked rows and ``max_error`` over all [m],
+    ``true_rmse`` of ``true_error`` (estimator errors included) [m], ``effort`` [1/s] from the
+    motor commands (a row per control step)."""
+    tracked = ~np.isin(np.array(segments), UNTRACKED_SEGMENTS)
     if not tracked.any():
-        tracked = np.ones(len(values), dtype=bool)
-    error = values[tracked, seen]
-    truth = values[tracked, columns.index("error")]
-    motors = values[tracked][:, [i for i, c in enumerate(columns) if c.startswith("motor_")]]
-    slew = np.diff(motors, axis=0) * float(log.meta.get("control_rate_hz", 250.0))
+        tracked = np.ones(len(seen_error), dtype=bool)
+    error = seen_error[tracked]
+    slew = np.diff(motors[tracked], axis=0) * float(control_rate_hz)
     finite = slew[np.isfinite(slew)]
     return {
         "rmse": _finite_or_inf(np.sqrt(np.mean(error**2))),
-        "max_error": _finite_or_inf(np.max(values[:, seen])),
-        "true_rmse": _finite_or_inf(np.sqrt(np.mean(truth**2))),
+        "max_error": _finite_or_inf(np.max(seen_error)),
+        "true_rmse": _finite_or_inf(np.sqrt(np.mean(true_error[tracked] ** 2))),
         "effort": float(np.sqrt(np.mean(finite**2))) if finite.size else 0.0,
     }
 
@@ -196,6 +205,28 @@ def _one_line(error: Exception) -> str:
     return " ".join(f"{type(error).__name__}: {error}".split())
 
 
+def failure_reasons(mission, diverged, max_error: float, max_tilt: float, touchdown, segments) -> list[str]:
+    """Why a run failed (none: it succeeded), as the module docstring judges it."""
+    reasons = []
+    if diverged:
+        reasons.append(f"diverged {diverged}")
+    if max_error > mission.limits.max_position_error:
+        reasons.append(f"position error {max_error:.2f} m beyond max_position_error")
+    if max_tilt > mission.limits.max_tilt:
+        reasons.append(f"tilt {math.degrees(max_tilt):.1f} deg beyond max_tilt")
+    if not touchdown:
+        reasons.append("no touchdown")
+    elif segments and segments[-1] != "land":
+        reasons.append(f"touched down in segment {segments[-1]}, before landing")
+    return reasons
+
+
+def _refused(scenario: Scenario, reason: str, wall: float) -> RunResult:
+    """The result of a run the simulator refused or stopped with an error."""
+    inf = math.inf
+    return RunResult(scenario.index, scenario.seed, False, reason, inf, inf, inf, inf, inf, 0.0, wall, scenario)
+
+
 def run_scenario(job: Job) -> RunResult:
     """Fly ``job`` (see the module docstring). A run the simulator refuses or that raises is a
     failure whose reason is the error, never an exception out of the batch."""
@@ -207,33 +238,12 @@ def run_scenario(job: Job) -> RunResult:
     try:
         log = simulate(mission, **simulate_options(mission, job.setpoint, scenario))
     except Exception as error:
-        return RunResult(
-            scenario.index,
-            scenario.seed,
-            False,
-            _one_line(error),
-            math.inf,
-            math.inf,
-            math.inf,
-            math.inf,
-            math.inf,
-            0.0,
-            time.perf_counter() - started,
-            scenario,
-        )
+        return _refused(scenario, _one_line(error), time.perf_counter() - started)
     meta = log.meta
     metrics = log_metrics(log)
-    reasons = []
-    if meta["diverged"]:
-        reasons.append(f"diverged {meta['diverged']}")
-    if metrics["max_error"] > mission.limits.max_position_error:
-        reasons.append(f"position error {metrics['max_error']:.2f} m beyond max_position_error")
-    if meta["max_tilt"] > mission.limits.max_tilt:
-        reasons.append(f"tilt {math.degrees(meta['max_tilt']):.1f} deg beyond max_tilt")
-    if not meta["touchdown"]:
-        reasons.append("no touchdown")
-    elif log.segments and log.segments[-1] != "land":
-        reasons.append(f"touched down in segment {log.segments[-1]}, before landing")
+    reasons = failure_reasons(
+        mission, meta["diverged"], metrics["max_error"], meta["max_tilt"], meta["touchdown"], log.segments
+    )
     return RunResult(
         scenario.index,
         scenario.seed,
@@ -248,3 +258,61 @@ def run_scenario(job: Job) -> RunResult:
         time.perf_counter() - started,
         scenario,
     )
+
+
+def run_scenarios_together(jobs: Sequence[Job], progress: Callable[[int, int], None] | None = None) -> list[RunResult]:
+    """The ``torques``-mode jobs of one mission and law flown together by the batch simulator
+    (:mod:`offboard.batch.simulator`, each vehicle as ``simulate`` flies it), judged as
+    :func:`run_scenario` judges them. A chunk the batch simulator refuses is flown job by job."""
+    from offboard.batch.simulator import NOT_FINITE, BatchVehicle, simulate_batch
+
+    first = jobs[0]
+    if any(job.mission is not first.mission or job.controller != first.controller for job in jobs):
+        raise ValueError("the jobs flown together share their mission and law")
+    mission = flown_mission(first.mission, first.controller, None)
+    vehicles = []
+    for job in jobs:
+        options = simulate_options(mission, "torques", job.scenario)
+        vehicles.append(
+            BatchVehicle(
+                plant=options["plant_params"],
+                gains=None if job.gains is None else dict(job.gains),
+                wind=options["wind"],
+                sensor_noise=options.get("sensor_noise"),
+                seed=options["seed"],
+            )
+        )
+    started = time.perf_counter()
+    try:
+        runs = simulate_batch(mission, vehicles, progress=progress)
+    except Exception:  # one bad vehicle (gains, plant) fails alone, with its own reason
+        return [run_scenario(job) for job in jobs]
+    wall = (time.perf_counter() - started) / len(jobs)
+    rate = float(mission.control_rate_hz)
+    out = []
+    for job, run in zip(jobs, runs, strict=True):
+        if run.outcome == NOT_FINITE:  # where simulate raises
+            out.append(_refused(job.scenario, f"ValueError: {run.diverged}", wall))
+            continue
+        error = run.error
+        motors = run.trace[:, len(run.columns) - len(mission.vehicle.rotors) :]
+        metrics = track_metrics(error, error, motors, run.segments, rate)
+        max_tilt = float(np.max(tilt_angles(run.column("roll"), run.column("pitch")))) if len(run.trace) else math.inf
+        reasons = failure_reasons(mission, run.diverged, metrics["max_error"], max_tilt, run.touchdown, run.segments)
+        out.append(
+            RunResult(
+                job.scenario.index,
+                job.scenario.seed,
+                not reasons,
+                "; ".join(reasons),
+                metrics["rmse"],
+                metrics["max_error"],
+                max_tilt,
+                metrics["effort"],
+                metrics["true_rmse"],
+                float(run.trace[-1, 0]) if len(run.trace) else 0.0,
+                wall,
+                job.scenario,
+            )
+        )
+    return out

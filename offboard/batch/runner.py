@@ -18,7 +18,7 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Protocol
 
-from offboard.batch.run import Job, RunResult, run_scenario
+from offboard.batch.run import Job, RunResult, run_scenario, run_scenarios_together
 from offboard.batch.scenario import Scenario
 from offboard.errors import InputError
 
@@ -158,6 +158,72 @@ def make_jobs(mission, controller: str, setpoint: str, gains: dict | None, scena
     return [Job(mission, controller, setpoint, gains, scenario) for scenario in scenarios]
 
 
+BATCH_CHUNK = 64  # torques-mode jobs a Dask worker flies together
+
+
+def fly_jobs(backend: Backend, jobs: Sequence[Job], progress: Progress | None = None) -> list[RunResult]:
+    """Every job's result, in order. The jobs the batch simulator flies (``torques`` mode, a
+    section 4 law) fly together, on the cores of this process (numba's threads) or in chunks of
+    :data:`BATCH_CHUNK` on the Dask workers; the others fly one by one over ``backend``."""
+    from offboard.batch.simulator import BATCH_LAWS
+
+    together: dict[tuple[int, str], list[int]] = {}
+    alone = []
+    for i, job in enumerate(jobs):
+        if job.setpoint == "torques" and job.controller in BATCH_LAWS:
+            together.setdefault((id(job.mission), job.controller), []).append(i)
+        else:
+            alone.append(i)
+    out: list = [None] * len(jobs)
+    total = len(jobs)
+    flown = 0
+    for indices in together.values():
+        group = [jobs[i] for i in indices]
+
+        def group_progress(done: int, _: int, before: int = flown) -> None:
+            if progress is not None:
+                progress(before + done, total)
+
+        if isinstance(backend, DaskBackend):
+            results = _in_chunks(backend, group, group_progress)
+        else:
+            # on this process's cores (numba's threads): a forked worker must not inherit them
+            results = run_scenarios_together(group, group_progress)
+        for i, result in zip(indices, results, strict=True):
+            out[i] = result
+        flown += len(indices)
+    if alone:
+
+        def alone_progress(done: int, _: int) -> None:
+            if progress is not None:
+                progress(flown + done, total)
+
+        for i, result in zip(alone, backend.map(run_scenario, [jobs[i] for i in alone], alone_progress), strict=True):
+            out[i] = result
+    return out
+
+
+def flown_on(backend: Backend, controller: str, setpoint: str) -> str:
+    """Where :func:`fly_jobs` flies the jobs of ``controller`` in ``setpoint`` mode, for a report."""
+    from offboard.batch.simulator import BATCH_LAWS
+
+    if setpoint != "torques" or controller not in BATCH_LAWS:
+        return backend.name
+    if isinstance(backend, DaskBackend):
+        return f"{backend.name}, the batch simulator in chunks of {BATCH_CHUNK}"
+    import numba
+
+    return f"the batch simulator, {numba.get_num_threads()} threads in this process"
+
+
+def _in_chunks(backend: Backend, jobs: list[Job], progress: Progress) -> list[RunResult]:
+    """``jobs`` flown together in chunks of :data:`BATCH_CHUNK` over ``backend``'s workers."""
+    chunks = [jobs[k : k + BATCH_CHUNK] for k in range(0, len(jobs), BATCH_CHUNK)]
+    sizes = [len(chunk) for chunk in chunks]
+    results = backend.map(run_scenarios_together, chunks, lambda done, _: progress(sum(sizes[:done]), len(jobs)))
+    return [result for chunk_results in results for result in chunk_results]
+
+
 def run_batch(
     backend: Backend,
     mission,
@@ -168,4 +234,4 @@ def run_batch(
     progress: Progress | None = None,
 ) -> list[RunResult]:
     """Every scenario flown with ``controller`` (and ``gains``) in ``setpoint`` mode, in order."""
-    return backend.map(run_scenario, make_jobs(mission, controller, setpoint, gains, scenarios), progress)
+    return fly_jobs(backend, make_jobs(mission, controller, setpoint, gains, scenarios), progress)

@@ -31,15 +31,26 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from itertools import chain
 from typing import Any
 
 import numpy as np
 
-from offboard.batch.flight_kernel import MOTORS, OUTCOMES, TOUCHED_DOWN, TRACE_COLUMNS, fly_vehicles
+from offboard.batch.flight_kernel import (
+    FLEW_TIMELINE,
+    LEFT_VOLUME,
+    MOTORS,
+    NOT_FINITE,
+    OUTCOMES,
+    TOUCHED_DOWN,
+    TRACE_COLUMNS,
+    fly_vehicles,
+)
 from offboard.client.landing import GROUND_CONTACT, LAND_DETECTOR, touchdown_reason
 from offboard.errors import InputError
 
 DEFAULT_CHUNK = 64  # vehicles per compiled call: the traces of a chunk are in memory at once
+BATCH_LAWS = ("backstepping", "sliding_mode", "feedback_linearization")  # the section 4 cascade
 
 
 @dataclass(frozen=True)
@@ -63,12 +74,25 @@ class BatchRun:
 
     columns: tuple[str, ...]
     trace: np.ndarray
+    reference: np.ndarray  # the reference position of each row, ENU [m]
     segments: list[str]
     outcome: int
     touchdown: str
 
     def column(self, name: str) -> np.ndarray:
         return self.trace[:, self.columns.index(name)]
+
+    @property
+    def error(self) -> np.ndarray:
+        """The distance from the reference of each row [m] (``flight.csv``'s ``error``)."""
+        return np.linalg.norm(self.trace[:, 1:4] - self.reference, axis=1)
+
+    @property
+    def diverged(self) -> str:
+        """Why the flight stopped early, as ``simulate`` says it ("" when it did not)."""
+        if self.outcome in (FLEW_TIMELINE, TOUCHED_DOWN):
+            return ""
+        return f"t = {self.trace[-1, 0] if len(self.trace) else 0.0:.3f} s: {OUTCOMES[self.outcome]}"
 
 
 def _air_model(mission, wind, seed: int):
@@ -90,7 +114,9 @@ def _air_model(mission, wind, seed: int):
 class _Vehicles:
     """The scalar path's objects of each vehicle of a chunk and their arrays, stacked."""
 
-    def __init__(self, mission, controller, vehicles: Sequence[BatchVehicle], timeline, steps: int, control_dt: float):
+    def __init__(
+        self, mission, controller, vehicles: Sequence[BatchVehicle], first: int, timeline, steps: int, control_dt: float
+    ):
         from offboard.client.flight_step import FlightStep
         from offboard.control.cascade import CascadeLaw
         from offboard.model.dynamics import Quadrotor
@@ -99,7 +125,8 @@ class _Vehicles:
 
         nominal = mission.vehicle
         laws, plants, flights, noises = [], [], [], []
-        airs: list[Any] = []
+        times = [k * control_dt for k in range(steps)]  # as the scalar loop computes t
+        self.air = np.zeros((len(vehicles), steps, 3))
         self.windy = np.zeros(len(vehicles), dtype=np.bool_)
         self.linear_drag = np.zeros(len(vehicles))
         self.drag_area = np.zeros(len(vehicles))
@@ -108,13 +135,13 @@ class _Vehicles:
             law = mission_law(flown, controller)
             if not isinstance(law, CascadeLaw) or not law.channels.own:
                 raise InputError(
-                    f"vehicle {i}: the batch simulator flies the section 4 cascade laws "
-                    f"(backstepping, sliding_mode, feedback_linearization), not {getattr(law, 'name', law)!r}"
+                    f"vehicle {first + i}: the batch simulator flies the section 4 cascade laws "
+                    f"({', '.join(BATCH_LAWS)}), not {getattr(law, 'name', law)!r}"
                 )
             plant = vehicle.plant or nominal
             if len(plant.rotors) != len(nominal.rotors):
                 raise InputError(
-                    f"vehicle {i}: {len(plant.rotors)} rotors, the mission's vehicle has {len(nominal.rotors)}"
+                    f"vehicle {first + i}: {len(plant.rotors)} rotors, the mission's vehicle has {len(nominal.rotors)}"
                 )
             flight = FlightStep(law, nominal)
             flight.start(timeline, mission.land.crawl_height)
@@ -132,9 +159,8 @@ class _Vehicles:
                 self.windy[i] = True
                 self.linear_drag[i] = plant.linear_drag
                 self.drag_area[i] = air.drag_area
-                airs.append([air.air_velocity(k * control_dt) for k in range(steps)])
-            else:
-                airs.append(np.zeros((steps, 3)))
+                velocities = chain.from_iterable(map(air.air_velocity, times))
+                self.air[i] = np.fromiter(velocities, float, count=3 * steps).reshape(steps, 3)
         self.law_arrays = [np.stack(parts) for parts in zip(*(law.kernel_arrays for law in laws), strict=True)]
         self.law_arrays[12].setflags(write=False)  # the mixer's effectiveness, read-only as the step takes it
         self.max_dt = np.array([law.clock.max_dt for law in laws])
@@ -154,7 +180,6 @@ class _Vehicles:
         self.touchdown_settings = np.array(flights[0].touchdown.settings)
         self.hover_thrust = flights[0].touchdown.hover_thrust
         self.noise = np.stack(noises)
-        self.air = np.array(airs, dtype=float).reshape(len(vehicles), steps, 3)
         self.trace = np.full((len(vehicles), steps, MOTORS + rotors), np.nan)
         self.rows = np.zeros(len(vehicles), dtype=np.int64)
         self.outcome = np.zeros(len(vehicles), dtype=np.int64)
@@ -184,6 +209,72 @@ def reference_table(timeline, steps: int, control_dt: float) -> tuple[np.ndarray
     return table, codes, names
 
 
+@dataclass(frozen=True)
+class _Schedule:
+    """What every vehicle of a batch shares: the sampled reference and the loop's steps."""
+
+    table: np.ndarray
+    codes: np.ndarray
+    names: list[str]
+    crawl_top: float
+    control_dt: float
+    physics_dt: float
+    substeps: int
+
+
+def _fly(group: _Vehicles, schedule: _Schedule) -> _Vehicles:
+    names = schedule.names
+    fly_vehicles(  # type: ignore[call-arg]
+        *group.law_arrays,  # type: ignore[arg-type]
+        group.max_dt,
+        group.plant_request,
+        group.plant_commands,
+        group.s,
+        group.packed,
+        group.scratch,
+        group.force,
+        group.torque,
+        group.velocity_memory,
+        group.velocity_settings,
+        group.touchdown_memory,
+        group.touchdown_settings,
+        schedule.table,
+        schedule.codes,
+        names.index("takeoff") if "takeoff" in names else -1,
+        names.index("land") if "land" in names else -1,
+        schedule.crawl_top,
+        schedule.control_dt,
+        schedule.physics_dt,
+        schedule.substeps,
+        group.noise,
+        group.air,
+        group.windy,
+        group.linear_drag,
+        group.drag_area,
+        group.trace,
+        group.rows,
+        group.outcome,
+    )
+    return group
+
+
+def _runs(group: _Vehicles, schedule: _Schedule, columns: tuple[str, ...]) -> list[BatchRun]:
+    out = []
+    table = schedule.table
+    for i in range(len(group.rows)):
+        n = int(group.rows[i])
+        trace = group.trace[i, :n]
+        touched = ""
+        if group.outcome[i] == TOUCHED_DOWN:
+            code = group.touchdown_memory[i, 2]
+            last = trace[-1]
+            height = float(last[3] + group.noise[i, n - 1, 2] - table[n - 1, 2])
+            touched = touchdown_reason(code, height, float(last[13]), group.hover_thrust)
+        segments = [schedule.names[c] for c in schedule.codes[:n]]
+        out.append(BatchRun(columns, trace, table[:n, :3], segments, int(group.outcome[i]), touched))
+    return out
+
+
 def simulate_batch(
     mission,
     vehicles: Sequence[BatchVehicle],
@@ -193,9 +284,13 @@ def simulate_batch(
     start_yaw: float = 0.0,
     chunk: int = DEFAULT_CHUNK,
     reduce: Callable[[BatchRun], Any] | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> list:
     """Fly every vehicle (see the module docstring); returns ``reduce(run)`` of each
-    :class:`BatchRun` in order (default: the run). ``chunk`` vehicles fly per compiled call."""
+    :class:`BatchRun` in order (default: the run). ``chunk`` vehicles fly per compiled call,
+    while the next chunk is set up; ``progress(flown, total)`` after each chunk."""
+    from concurrent.futures import Future, ThreadPoolExecutor
+
     from offboard.sim import _substeps
 
     if not vehicles:
@@ -208,58 +303,35 @@ def simulate_batch(
     timeline = mission.timeline((0.0, 0.0, 0.0), start_yaw)
     steps = int(math.floor(timeline.duration / control_dt + 1e-9)) + 1
     table, codes, names = reference_table(timeline, steps, control_dt)
-    takeoff = names.index("takeoff") if "takeoff" in names else -1
-    land = names.index("land") if "land" in names else -1
+    schedule = _Schedule(table, codes, names, float(mission.land.crawl_height), control_dt, physics_dt, substeps)
     columns = (*TRACE_COLUMNS, *(f"motor_{j + 1}" for j in range(len(mission.vehicle.rotors))))
     out: list = []
-    for first in range(0, len(vehicles), chunk):
-        group = _Vehicles(mission, controller, vehicles[first : first + chunk], timeline, steps, control_dt)
-        fly_vehicles(  # type: ignore[call-arg]
-            *group.law_arrays,  # type: ignore[arg-type]
-            group.max_dt,
-            group.plant_request,
-            group.plant_commands,
-            group.s,
-            group.packed,
-            group.scratch,
-            group.force,
-            group.torque,
-            group.velocity_memory,
-            group.velocity_settings,
-            group.touchdown_memory,
-            group.touchdown_settings,
-            table,
-            codes,
-            takeoff,
-            land,
-            float(mission.land.crawl_height),
-            control_dt,
-            physics_dt,
-            substeps,
-            group.noise,
-            group.air,
-            group.windy,
-            group.linear_drag,
-            group.drag_area,
-            group.trace,
-            group.rows,
-            group.outcome,
-        )
-        for i in range(len(group.rows)):
-            n = int(group.rows[i])
-            trace = group.trace[i, :n]
-            touched = ""
-            if group.outcome[i] == TOUCHED_DOWN:
-                code = group.touchdown_memory[i, 2]
-                last = trace[-1]
-                height = float(last[3] + group.noise[i, n - 1, 2] - table[n - 1, 2])
-                touched = touchdown_reason(code, height, float(last[13]), group.hover_thrust)
-            run = BatchRun(columns, trace, [names[c] for c in codes[:n]], int(group.outcome[i]), touched)
+
+    def collect(flying: Future) -> None:
+        for run in _runs(flying.result(), schedule, columns):
             out.append(run if reduce is None else reduce(run))
+        if progress is not None:
+            progress(len(out), len(vehicles))
+
+    # The compiled loop lets go of the GIL: the next chunk's vehicles are built meanwhile.
+    with ThreadPoolExecutor(1, thread_name_prefix="batch") as flier:
+        flying: Future | None = None
+        for first in range(0, len(vehicles), chunk):
+            group = _Vehicles(mission, controller, vehicles[first : first + chunk], first, timeline, steps, control_dt)
+            if flying is not None:
+                collect(flying)
+            flying = flier.submit(_fly, group, schedule)
+        assert flying is not None
+        collect(flying)
     return out
 
 
 __all__ = [
+    "BATCH_LAWS",
+    "FLEW_TIMELINE",
+    "LEFT_VOLUME",
+    "NOT_FINITE",
+    "TOUCHED_DOWN",
     "GROUND_CONTACT",
     "LAND_DETECTOR",
     "OUTCOMES",

@@ -40,7 +40,8 @@ from typing import Any
 
 import numpy as np
 
-from offboard.batch.run import Job, RunResult, run_scenario
+from offboard.batch.run import Job, RunResult
+from offboard.batch.runner import fly_jobs
 from offboard.batch.scenario import Scenario, nominal_scenario
 from offboard.errors import InputError
 
@@ -254,7 +255,7 @@ class Tuner:
 
     def evaluate(self, candidates: list[dict], progress: Callable | None = None) -> list[Evaluation]:
         jobs = [Job(self.mission, self.law, self.setpoint, g, s) for g in candidates for s in self.scenarios]
-        results = self.backend.map(run_scenario, jobs, progress)
+        results = fly_jobs(self.backend, jobs, progress)
         n = len(self.scenarios)
         out = []
         for i, gains in enumerate(candidates):

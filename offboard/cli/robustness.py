@@ -141,6 +141,7 @@ def run(args) -> int:
     from pathlib import Path
 
     from offboard.batch import open_backend, run_batch, sample_scenarios, summarize
+    from offboard.batch.runner import flown_on
     from offboard.batch.scenario import read_scenario_config
     from offboard.errors import InputError
     from offboard.log import json_safe
@@ -156,7 +157,7 @@ def run(args) -> int:
     with open_backend(args.workers, args.scheduler) as backend:
         print(
             f"robustness {mission.name}: {controller}, {setpoint} setpoints, {args.runs} runs "
-            f"(seed {args.seed}) on {backend.name}",
+            f"(seed {args.seed}) on {flown_on(backend, controller, setpoint)}",
             flush=True,
         )
         results = run_with_progress(

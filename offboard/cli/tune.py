@@ -136,6 +136,7 @@ def run(args) -> int:
     from rich.table import Table
 
     from offboard.batch import open_backend, sample_scenarios
+    from offboard.batch.runner import flown_on
     from offboard.batch.scenario import read_scenario_config
     from offboard.batch.tune import EFFORT_WEIGHT, GainSpace, Tuner
     from offboard.cli.robustness import prepare_mission
@@ -191,7 +192,7 @@ def run(args) -> int:
         print(
             f"tune {mission.name}: {controller}, {setpoint} setpoints, {len(space.gains)} gains, "
             f"{args.optimizer}, {1 + args.runs_per_eval} flights per candidate (seed {args.seed}), "
-            f"budget {args.budget:g} s on {backend.name}",
+            f"budget {args.budget:g} s on {flown_on(backend, controller, setpoint)}",
             flush=True,
         )
         tuner = Tuner(backend, mission, controller, setpoint, space, scenarios, effort_weight=effort_weight)

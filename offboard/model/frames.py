@@ -128,6 +128,12 @@ euler_rates_to_body_rates_compiled = njit(
 )(euler_rates_to_body_rates)
 
 
+def tilt_angles(roll: Array, pitch: Array) -> Array:
+    """Angles between body z and inertial z [rad] for ZYX Euler angles (yaw does not tilt)."""
+    angles: Array = np.arccos(np.clip(np.cos(roll) * np.cos(pitch), -1.0, 1.0))
+    return angles
+
+
 # --------------------------------------------------------------------------- quaternions
 def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> Quaternion:
     """(w, x, y, z) of R_IB = Rz(yaw) Ry(pitch) Rx(roll)."""
