@@ -36,7 +36,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import json
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import TextIO
 
@@ -100,6 +100,13 @@ class FlightLog:
         self.rows.append(self.layout.row(t, state, reference, command, motors, extra))
         self.segments.append(segment)
         self._array = None
+
+    def extend(self, rows: np.ndarray, segments: Sequence[str]) -> None:
+        """Rows made at once (``layout.rows_of_columns``), in order after those recorded."""
+        first = not self.rows
+        self.rows.extend(map(tuple, rows.tolist()))
+        self.segments.extend(segments)
+        self._array = np.array(rows, dtype=float) if first else None
 
     def __len__(self) -> int:
         return len(self.rows)

@@ -4,7 +4,10 @@ the column groups and :class:`LogLayout`, which turns one control step into one 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
 
 from offboard.model.state import STATE_FIELDS
 
@@ -138,6 +141,23 @@ class LogLayout:
             *map(errors.get, self.error_keys, self._nan_errors),
             *(self._nan_extra if extra is None else [float(v) for v in extra]),
         )
+
+    def rows_of_columns(self, columns: Mapping[str, Any], count: int) -> np.ndarray:
+        """Many rows at once, as :meth:`row` makes them one at a time: ``columns`` by name (each
+        ``count`` floats; a numeric column not given is NaN), ``error`` and ``lyapunov`` derived
+        as there. Returns (count, numeric columns)."""
+        out = np.full((count, len(self.numeric_columns)), NAN)
+        for i, name in enumerate(self.numeric_columns):
+            if name in columns:
+                out[:, i] = columns[name]
+        ex, ey, ez = (np.asarray(columns[c]) - np.asarray(columns[f"{c}_ref"]) for c in ("x", "y", "z"))
+        out[:, self.numeric_columns.index("error")] = np.sqrt(ex * ex + ey * ey + ez * ez)
+        if self.lyapunov_keys:
+            total = np.zeros(count)
+            for key in self.lyapunov_keys:  # summed in the order of row()'s sum over the dict
+                total = total + columns[f"V_{key}"]
+            out[:, self.numeric_columns.index("lyapunov")] = total
+        return out
 
     def format(self, segment: str, row: Sequence[float]) -> str:
         return self.row_format % ((row[0], _csv_text(segment)) + tuple(row[1:]))

@@ -42,7 +42,9 @@ from offboard.log import FlightLog
 from offboard.missions.schema import SETPOINT_MODES as MISSION_SETPOINTS
 from offboard.model.frames import tilt_angles
 from offboard.model.state import State
-from offboard.model.wind import air_drag_force
+from offboard.model.wind import Wind
+
+__all__ = ["SensorNoise", "Wind", "WindModel", "make_mission_controller", "mission_law", "simulate"]
 from offboard.setpoint_modes import SIMULATED_SETPOINTS
 
 Vec3 = tuple[float, float, float]
@@ -52,39 +54,6 @@ class WindModel(Protocol):
     """What the simulator asks of a wind: the force on the vehicle [N, ENU] at ``t``."""
 
     def force(self, t: float, state: State, linear_drag: float) -> Vec3: ...
-
-
-@dataclass(frozen=True)
-class Wind:
-    """A gust: the air velocity (ENU [m/s]) rises smoothly (min-jerk over ``rise`` s) from 0 to
-    ``velocity`` at ``start`` s, holds for ``duration`` s and falls back over ``rise`` s.
-
-    The force on the vehicle is ``offboard.model.wind.air_drag_force`` (quadratic drag on the
-    air-relative velocity, ``drag_area`` = Cd A [m^2]). A steady wind with Dryden turbulence is
-    ``offboard.model.wind.WindField``.
-    """
-
-    velocity: Vec3 = (3.0, 0.0, 0.0)
-    start: float = 0.0
-    duration: float = math.inf
-    rise: float = 0.5
-    drag_area: float = 0.1
-
-    def air_velocity(self, t: float) -> Vec3:
-        if t <= self.start:
-            return (0.0, 0.0, 0.0)
-        up = (t - self.start) / self.rise if self.rise > 0 else 1.0
-        down = (
-            (self.start + self.rise + self.duration + self.rise - t) / self.rise
-            if self.rise > 0
-            else (1.0 if t < self.start + self.duration else 0.0)
-        )
-        s = max(0.0, min(1.0, up, down))
-        h = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
-        return (self.velocity[0] * h, self.velocity[1] * h, self.velocity[2] * h)
-
-    def force(self, t: float, state: State, linear_drag: float) -> Vec3:
-        return air_drag_force(self.air_velocity(t), state, linear_drag, self.drag_area)
 
 
 @dataclass(frozen=True)
@@ -228,16 +197,41 @@ def simulate(
     flight = FlightStep(law, nominal)  # what the offboard client feeds its law, too
     flight.start(timeline, mission.land.crawl_height)
 
-    noise = None
+    drawn = None
     if sensor_noise is not None:
-        noise = np.random.default_rng(seed).standard_normal((steps, 12)) * sensor_noise.stds()
-        noise = noise.tolist()  # plain floats in the loop
+        drawn = np.random.default_rng(seed).standard_normal((steps, 12)) * sensor_noise.stds()
+    started = time.perf_counter()
+    from offboard.batch.stack import compiled_loop_flies, fly_simulated
+
+    if FLY_COMPILED and compiled_loop_flies(law, air):
+        flown, t, diverged = fly_simulated(
+            law, quad, flight, drawn, air, plant, timeline, physics_dt, substeps, mission.land.crawl_height
+        )
+        return finish_run(
+            flown,
+            mission,
+            law,
+            plant,
+            timeline,
+            flight,
+            t,
+            started,
+            started,
+            diverged,
+            progress,
+            air,
+            sensor_noise,
+            seed,
+            physics_dt=physics_dt,
+            control_rate_hz=rate,
+            setpoint="torques",
+        )
+    noise = None if drawn is None else drawn.tolist()  # plain floats in the loop
     zero_force = (0.0, 0.0, 0.0)
     linear_drag = plant.linear_drag
 
     log: FlightLog | None = None
     diverged = ""
-    started = time.perf_counter()
     next_progress = 0.0
     t = 0.0
     warm = started
@@ -268,7 +262,9 @@ def simulate(
         if flight.land(step):
             break  # on the ground: the flight ends as the offboard client ends it
         if abs(state.x) + abs(state.y) + abs(state.z) > 1e3 or not math.isfinite(state.x + state.roll + state.p):
-            diverged = f"t = {t:.3f} s: state left the flight volume or is not finite"
+            from offboard.batch.flight_kernel import LEFT_VOLUME, OUTCOMES
+
+            diverged = f"t = {t:.3f} s: {OUTCOMES[LEFT_VOLUME]}"
             break
         force = zero_force if air is None else air.force(t, state, linear_drag)
         quad.step(motors, physics_dt, steps=substeps, force=force)
@@ -296,6 +292,11 @@ def simulate(
         control_rate_hz=rate,
         setpoint="torques",
     )
+
+
+# The torques mode of a section 4 law flies the compiled loop (offboard.batch.flight_kernel), the
+# loop below step for step; the tests that compare the two turn it off.
+FLY_COMPILED = True
 
 
 def finish_run(

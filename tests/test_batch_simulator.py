@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from offboard import sim
 from offboard.batch.run import perturbed_params
 from offboard.batch.scenario import Scenario
 from offboard.batch.simulator import OUTCOMES, TOUCHED_DOWN, BatchVehicle, simulate_batch
@@ -40,7 +41,9 @@ def _vehicles(mission) -> list[BatchVehicle]:
         Scenario(index=0, seed=5, mass=1.2, inertia=1.15, motor_constant=0.93, motor_tau=1.4, linear_drag=0.2),
     )
     turbulent = WindField(WindSpec(velocity=(2.5, -1.0, 0.0), turbulence="moderate"), seed=5)
-    softer = {"x": {"k1": 2.0, "k2": 2.5}} if mission.controller == "backstepping" else None
+    softer = {"estimator": {"enabled": False}}
+    if mission.controller == "backstepping":
+        softer["x"] = {"k1": 2.0, "k2": 2.5}
     return [
         BatchVehicle(),
         BatchVehicle(plant=heavy, wind=turbulent, sensor_noise=SensorNoise(), seed=5),
@@ -51,13 +54,43 @@ def _vehicles(mission) -> list[BatchVehicle]:
     ]
 
 
-def _scalar(mission, vehicle: BatchVehicle):
-    """simulate() of the same vehicle; a WindField is stateful, so the scalar run gets its own."""
+def _scalar(mission, vehicle: BatchVehicle, compiled: bool = False):
+    """simulate() of the same vehicle, through its Python loop unless ``compiled``; a WindField is
+    stateful, so the scalar run gets its own."""
     wind = vehicle.wind
     if isinstance(wind, WindField):
         wind = WindField(wind.spec, vehicle.seed)
     flown = mission if vehicle.gains is None else mission.replace(gains=vehicle.gains)
-    return simulate(flown, plant_params=vehicle.plant, wind=wind, sensor_noise=vehicle.sensor_noise, seed=vehicle.seed)
+    saved = sim.FLY_COMPILED
+    sim.FLY_COMPILED = compiled
+    try:
+        return simulate(
+            flown, plant_params=vehicle.plant, wind=wind, sensor_noise=vehicle.sensor_noise, seed=vehicle.seed
+        )
+    finally:
+        sim.FLY_COMPILED = saved
+
+
+def _assert_same_log(compiled, python, i):
+    assert compiled.layout.numeric_columns == python.layout.numeric_columns, i
+    assert compiled.segments == python.segments, i
+    a, b = compiled.array(), python.array()
+    assert a.shape == b.shape, i
+    assert (np.isnan(a) == np.isnan(b)).all(), i
+    assert np.nanmax(np.abs(a - b)) <= 1e-9, i
+    untimed = ("wall_time", "real_time_factor")
+    assert {k: v for k, v in compiled.meta.items() if k not in untimed} == {
+        k: v for k, v in python.meta.items() if k not in untimed
+    }, i
+
+
+@pytest.mark.parametrize("law", ["backstepping", pytest.param("sliding_mode", marks=pytest.mark.slow)])
+def test_simulate_flies_its_compiled_loop_as_its_python_loop(tmp_path, law):
+    """simulate's torques mode runs the compiled loop for a section 4 law; its log and meta are
+    those of the Python loop (which flies every other law)."""
+    mission = _hop(tmp_path, law)
+    for i, vehicle in enumerate(_vehicles(mission)):
+        _assert_same_log(_scalar(mission, vehicle, compiled=True), _scalar(mission, vehicle), i)
 
 
 def _assert_flown_as_simulate(mission, vehicles, runs):
@@ -66,7 +99,9 @@ def _assert_flown_as_simulate(mission, vehicles, runs):
         assert len(run.trace) == len(log), i
         assert run.segments == log.segments, i
         assert run.touchdown == (log.meta["touchdown"] or ""), i
-        for name in run.columns:
+        logged = [name for name in run.columns if name in log.layout.numeric_columns]
+        assert len(logged) == len(run.columns) - 4, i  # all but finite and the target's own rates
+        for name in logged:
             expected = log.column(name)
             if np.isnan(expected).all():  # the law has no online estimate
                 continue
@@ -117,8 +152,9 @@ class _AirThatTurnsNaN:
 def test_a_run_whose_state_turns_nan_ends_where_simulate_refuses_it(tmp_path):
     mission = _hop(tmp_path, "backstepping")
     [run] = simulate_batch(mission, [BatchVehicle(wind=_AirThatTurnsNaN())])
-    with pytest.raises(ValueError, match="allocation request is not finite"):
-        simulate(mission, wind=_AirThatTurnsNaN())
+    for compiled in (True, False):
+        with pytest.raises(ValueError, match="allocation request is not finite"):
+            _scalar(mission, BatchVehicle(wind=_AirThatTurnsNaN()), compiled)
     assert OUTCOMES[run.outcome] == "the law's request was not finite"
     assert run.column("t")[-1] == pytest.approx(1.0, abs=0.01) and np.isfinite(run.trace).all()
 

@@ -13,7 +13,6 @@ from offboard.client.landing import touchdown_step_compiled as touchdown_step
 from offboard.control import cascade_step as law_step
 from offboard.estimate import OFFSET
 from offboard.estimate import velocity_offset_compiled as velocity_offset
-from offboard.log_layout import COMMAND_COLUMNS, ESTIMATE_COLUMNS
 from offboard.mixers.mixer import _feasible_kernel as feasible_kernel
 from offboard.model.frames import quaternion_to_euler_compiled as quaternion_to_euler
 from offboard.model.jit import njit
@@ -22,9 +21,15 @@ from offboard.model.state import STATE_FIELDS
 from offboard.model.wind import drag_force_compiled as drag_force
 
 FLEW_TIMELINE, TOUCHED_DOWN, NOT_FINITE, LEFT_VOLUME = range(4)
-OUTCOMES = ("flew the timeline", "touched down", "the law's request was not finite", "left the flight volume")
-TRACE_COLUMNS = ("t", *STATE_FIELDS, *COMMAND_COLUMNS[:4], *ESTIMATE_COLUMNS[:6])
-MOTORS = len(TRACE_COLUMNS)  # the motor commands follow
+OUTCOMES = (
+    "flew the timeline",
+    "touched down",
+    "the law's request was not finite",
+    "state left the flight volume or is not finite",
+)
+# a row of the trace: the true state, the law's step (its result), then the motor commands
+TRACE_COLUMNS = ("t", *STATE_FIELDS, *law_step.RESULT_COLUMNS)
+MOTORS = len(TRACE_COLUMNS)
 
 
 @njit(parallel=True, nogil=True, cache=True, error_model="numpy")
@@ -186,10 +191,8 @@ def fly_vehicles(
             row[0] = t
             row[1], row[2], row[3], row[4], row[5], row[6] = x, y, z, vx, vy, vz
             row[7], row[8], row[9], row[10], row[11], row[12] = roll, pitch, yaw, p, q, r
-            for j in range(4):
-                row[13 + j] = pr[j]
-            for j in range(6):
-                row[17 + j] = res[law_step.ESTIMATE + j]
+            for j in range(law_step.RESULT):
+                row[13 + j] = res[j]
             for j in range(pc.shape[0]):
                 row[MOTORS + j] = pc[j]
             rows[i] = k + 1

@@ -13,25 +13,24 @@ once per batch), the estimator hold of the take-off and the landing, the law
 (``offboard.client.landing.touchdown_step``), the divergence checks, the wind's drag
 (``offboard.model.wind.drag_force``) and the plant's RK4 (``offboard.model.kernels.integrate``).
 Every one of those is the compiled form of the one function the scalar path calls (the loop is
-:func:`offboard.batch.flight_kernel.fly_vehicles`); the vehicles'
-laws, plants and filters are built by the scalar path's own constructors and their arrays
-stacked. ``tests/test_batch_simulator.py`` checks a batch against ``simulate`` to 1e-9.
+:func:`offboard.batch.flight_kernel.fly_vehicles`, which ``simulate`` itself runs for one
+vehicle); the vehicles' laws, plants and filters are built by the scalar path's own constructors
+and their arrays stacked (:mod:`offboard.batch.stack`). ``tests/test_batch_simulator.py`` checks
+a batch against the scalar loop to 1e-9.
 
 What a batch does not fly: the laws that are not the section 4 cascade (``pid``), the vehicle
 setpoint modes (their autopilot and link run through ``simulate``), and winds without an
 ``air_velocity(t)`` (a force model of the state alone).
 
-The trace of a run (:data:`TRACE_COLUMNS`, one row per control step flown, as ``flight.csv``
-names them) holds the true state, the law's thrust and torques, the motor commands and the
-online estimate.
+The trace of a run (:data:`TRACE_COLUMNS` then ``motor_1``..., one row per control step flown,
+named as in ``flight.csv`` where it logs them) holds the true state, the law's step (thrust,
+torques, targets, Lyapunov values, feasibility, the online estimate) and the motor commands.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from itertools import chain
 from typing import Any
 
 import numpy as np
@@ -39,17 +38,16 @@ import numpy as np
 from offboard.batch.flight_kernel import (
     FLEW_TIMELINE,
     LEFT_VOLUME,
-    MOTORS,
     NOT_FINITE,
     OUTCOMES,
     TOUCHED_DOWN,
     TRACE_COLUMNS,
-    fly_vehicles,
 )
-from offboard.client.landing import GROUND_CONTACT, LAND_DETECTOR, touchdown_reason
+from offboard.batch.stack import FlownVehicle, Schedule, Stacked, fly
+from offboard.client.landing import touchdown_reason
 from offboard.errors import InputError
 
-DEFAULT_CHUNK = 64  # vehicles per compiled call: the traces of a chunk are in memory at once
+DEFAULT_CHUNK = 32  # vehicles per compiled call: the traces of two chunks are in memory at once
 BATCH_LAWS = ("backstepping", "sliding_mode", "feedback_linearization")  # the section 4 cascade
 
 
@@ -68,13 +66,13 @@ class BatchVehicle:
 
 @dataclass(frozen=True)
 class BatchRun:
-    """What one vehicle flew: its trace (:data:`TRACE_COLUMNS` then ``motor_1``...), the segment
-    of each row, how the flight ended (``OUTCOMES[outcome]``) and the touchdown detector's reason
-    ("" without touchdown)."""
+    """What one vehicle flew: its trace (:data:`TRACE_COLUMNS` then ``motor_1``...), the reference
+    position of each row, the segment of each row, how the flight ended (``OUTCOMES[outcome]``)
+    and the touchdown detector's reason ("" without touchdown)."""
 
     columns: tuple[str, ...]
     trace: np.ndarray
-    reference: np.ndarray  # the reference position of each row, ENU [m]
+    reference: np.ndarray  # ENU [m]
     segments: list[str]
     outcome: int
     touchdown: str
@@ -95,9 +93,10 @@ class BatchRun:
         return f"t = {self.trace[-1, 0] if len(self.trace) else 0.0:.3f} s: {OUTCOMES[self.outcome]}"
 
 
-def _air_model(mission, wind, seed: int):
-    """The wind ``simulate`` would fly for these arguments (None: still air)."""
-    from offboard.sim import Wind
+def air_model(mission, wind, seed: int):
+    """The wind ``simulate`` flies for its ``wind`` argument (None: still air), refused when the
+    compiled loop cannot fly it (no ``air_velocity(t)``)."""
+    from offboard.model.wind import Wind
 
     if wind is None and mission.wind is not None:
         from offboard.model.wind import WindField
@@ -111,167 +110,52 @@ def _air_model(mission, wind, seed: int):
     return Wind(velocity=(float(east), float(north), float(up)))
 
 
-class _Vehicles:
-    """The scalar path's objects of each vehicle of a chunk and their arrays, stacked."""
+def _flown(mission, controller, vehicle: BatchVehicle, index: int, timeline, steps: int) -> FlownVehicle:
+    """The objects ``simulate`` would fly for ``vehicle``."""
+    from offboard.client.flight_step import FlightStep
+    from offboard.control.cascade import CascadeLaw
+    from offboard.model.dynamics import Quadrotor
+    from offboard.model.state import State
+    from offboard.sim import mission_law
 
-    def __init__(
-        self, mission, controller, vehicles: Sequence[BatchVehicle], first: int, timeline, steps: int, control_dt: float
-    ):
-        from offboard.client.flight_step import FlightStep
-        from offboard.control.cascade import CascadeLaw
-        from offboard.model.dynamics import Quadrotor
-        from offboard.model.state import State
-        from offboard.sim import mission_law
-
-        nominal = mission.vehicle
-        laws, plants, flights, noises = [], [], [], []
-        times = [k * control_dt for k in range(steps)]  # as the scalar loop computes t
-        self.air = np.zeros((len(vehicles), steps, 3))
-        self.windy = np.zeros(len(vehicles), dtype=np.bool_)
-        self.linear_drag = np.zeros(len(vehicles))
-        self.drag_area = np.zeros(len(vehicles))
-        for i, vehicle in enumerate(vehicles):
-            flown = mission if vehicle.gains is None else mission.replace(gains=dict(vehicle.gains))
-            law = mission_law(flown, controller)
-            if not isinstance(law, CascadeLaw) or not law.channels.own:
-                raise InputError(
-                    f"vehicle {first + i}: the batch simulator flies the section 4 cascade laws "
-                    f"({', '.join(BATCH_LAWS)}), not {getattr(law, 'name', law)!r}"
-                )
-            plant = vehicle.plant or nominal
-            if len(plant.rotors) != len(nominal.rotors):
-                raise InputError(
-                    f"vehicle {first + i}: {len(plant.rotors)} rotors, the mission's vehicle has {len(nominal.rotors)}"
-                )
-            flight = FlightStep(law, nominal)
-            flight.start(timeline, mission.land.crawl_height)
-            laws.append(law)
-            plants.append(Quadrotor(plant, State(), ground=True))
-            flights.append(flight)
-            stds = None if vehicle.sensor_noise is None else vehicle.sensor_noise.stds()
-            noises.append(
-                np.zeros((steps, 12))
-                if stds is None
-                else np.random.default_rng(vehicle.seed).standard_normal((steps, 12)) * stds
-            )
-            air = _air_model(mission, vehicle.wind, vehicle.seed)
-            if air is not None:
-                self.windy[i] = True
-                self.linear_drag[i] = plant.linear_drag
-                self.drag_area[i] = air.drag_area
-                velocities = chain.from_iterable(map(air.air_velocity, times))
-                self.air[i] = np.fromiter(velocities, float, count=3 * steps).reshape(steps, 3)
-        self.law_arrays = [np.stack(parts) for parts in zip(*(law.kernel_arrays for law in laws), strict=True)]
-        self.law_arrays[12].setflags(write=False)  # the mixer's effectiveness, read-only as the step takes it
-        self.max_dt = np.array([law.clock.max_dt for law in laws])
-        rotors = len(nominal.rotors)
-        self.plant_request = np.zeros((len(vehicles), 4))
-        self.plant_commands = np.zeros((len(vehicles), rotors))
-        states, packed = zip(*(plant.kernel_arrays for plant in plants), strict=True)
-        self.s = np.stack(states)
-        self.packed = np.stack(packed)
-        self.scratch = np.zeros((len(vehicles), 6, self.s.shape[1]))
-        self.force = np.zeros((len(vehicles), 3))
-        self.torque = np.zeros((len(vehicles), 3))
-        velocity_filters = [flight.velocity_filter for flight in flights if flight.velocity_filter is not None]
-        self.velocity_memory = np.stack([f.memory for f in velocity_filters])
-        self.velocity_settings = np.array(velocity_filters[0].settings)
-        self.touchdown_memory = np.stack([flight.touchdown.memory for flight in flights])
-        self.touchdown_settings = np.array(flights[0].touchdown.settings)
-        self.hover_thrust = flights[0].touchdown.hover_thrust
-        self.noise = np.stack(noises)
-        self.trace = np.full((len(vehicles), steps, MOTORS + rotors), np.nan)
-        self.rows = np.zeros(len(vehicles), dtype=np.int64)
-        self.outcome = np.zeros(len(vehicles), dtype=np.int64)
-
-
-def reference_table(timeline, steps: int, control_dt: float) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    """``timeline.at(k control_dt)`` for each control step: the reference as rows of
-    ``ReferencePoint`` fields (18 floats), each row's segment as an index into the names."""
-    table = np.zeros((steps, 18))
-    codes = np.zeros(steps, dtype=np.int64)
-    names: list[str] = []
-    for k in range(steps):
-        segment, point = timeline.at(k * control_dt)
-        if segment not in names:
-            names.append(segment)
-        codes[k] = names.index(segment)
-        table[k] = (
-            *point.position,
-            *point.velocity,
-            *point.acceleration,
-            *point.jerk,
-            *point.snap,
-            point.yaw,
-            point.yaw_rate,
-            point.yaw_acceleration,
+    nominal = mission.vehicle
+    flown = mission if vehicle.gains is None else mission.replace(gains=dict(vehicle.gains))
+    law = mission_law(flown, controller)
+    if not isinstance(law, CascadeLaw) or not law.channels.own:
+        raise InputError(
+            f"vehicle {index}: the batch simulator flies the section 4 cascade laws "
+            f"({', '.join(BATCH_LAWS)}), not {getattr(law, 'name', law)!r}"
         )
-    return table, codes, names
+    plant = vehicle.plant or nominal
+    if len(plant.rotors) != len(nominal.rotors):
+        raise InputError(
+            f"vehicle {index}: {len(plant.rotors)} rotors, the mission's vehicle has {len(nominal.rotors)}"
+        )
+    flight = FlightStep(law, nominal)
+    flight.start(timeline, mission.land.crawl_height)
+    noise = None
+    if vehicle.sensor_noise is not None:
+        noise = np.random.default_rng(vehicle.seed).standard_normal((steps, 12)) * vehicle.sensor_noise.stds()
+    air = air_model(mission, vehicle.wind, vehicle.seed)
+    return FlownVehicle(law, Quadrotor(plant, State(), ground=True), flight, noise, air, plant.linear_drag)
 
 
-@dataclass(frozen=True)
-class _Schedule:
-    """What every vehicle of a batch shares: the sampled reference and the loop's steps."""
-
-    table: np.ndarray
-    codes: np.ndarray
-    names: list[str]
-    crawl_top: float
-    control_dt: float
-    physics_dt: float
-    substeps: int
-
-
-def _fly(group: _Vehicles, schedule: _Schedule) -> _Vehicles:
-    names = schedule.names
-    fly_vehicles(  # type: ignore[call-arg]
-        *group.law_arrays,  # type: ignore[arg-type]
-        group.max_dt,
-        group.plant_request,
-        group.plant_commands,
-        group.s,
-        group.packed,
-        group.scratch,
-        group.force,
-        group.torque,
-        group.velocity_memory,
-        group.velocity_settings,
-        group.touchdown_memory,
-        group.touchdown_settings,
-        schedule.table,
-        schedule.codes,
-        names.index("takeoff") if "takeoff" in names else -1,
-        names.index("land") if "land" in names else -1,
-        schedule.crawl_top,
-        schedule.control_dt,
-        schedule.physics_dt,
-        schedule.substeps,
-        group.noise,
-        group.air,
-        group.windy,
-        group.linear_drag,
-        group.drag_area,
-        group.trace,
-        group.rows,
-        group.outcome,
-    )
-    return group
-
-
-def _runs(group: _Vehicles, schedule: _Schedule, columns: tuple[str, ...]) -> list[BatchRun]:
+def runs_of(stacked: Stacked, vehicles: Sequence[FlownVehicle], schedule: Schedule) -> list[BatchRun]:
+    """Each vehicle's :class:`BatchRun` after :func:`~offboard.batch.stack.fly`."""
+    columns = (*TRACE_COLUMNS, *(f"motor_{j + 1}" for j in range(stacked.plant_commands.shape[1])))
+    thrust = columns.index("thrust")
     out = []
-    table = schedule.table
-    for i in range(len(group.rows)):
-        n = int(group.rows[i])
-        trace = group.trace[i, :n]
+    for i, vehicle in enumerate(vehicles):
+        n = int(stacked.rows[i])
+        trace = stacked.trace[i, :n]
         touched = ""
-        if group.outcome[i] == TOUCHED_DOWN:
-            code = group.touchdown_memory[i, 2]
-            last = trace[-1]
-            height = float(last[3] + group.noise[i, n - 1, 2] - table[n - 1, 2])
-            touched = touchdown_reason(code, height, float(last[13]), group.hover_thrust)
+        if stacked.outcome[i] == TOUCHED_DOWN:
+            detector = vehicle.flight.touchdown
+            height = float(trace[-1, 3] + stacked.noise[i, n - 1, 2] - schedule.table[n - 1, 2])
+            code = stacked.touchdown_memory[i, 2]
+            touched = touchdown_reason(code, height, float(trace[-1, thrust]), detector.hover_thrust)
         segments = [schedule.names[c] for c in schedule.codes[:n]]
-        out.append(BatchRun(columns, trace, table[:n, :3], segments, int(group.outcome[i]), touched))
+        out.append(BatchRun(columns, trace, schedule.table[:n, :3], segments, int(stacked.outcome[i]), touched))
     return out
 
 
@@ -301,28 +185,29 @@ def simulate_batch(
     substeps = _substeps(physics_dt, rate)
     control_dt = substeps * physics_dt
     timeline = mission.timeline((0.0, 0.0, 0.0), start_yaw)
-    steps = int(math.floor(timeline.duration / control_dt + 1e-9)) + 1
-    table, codes, names = reference_table(timeline, steps, control_dt)
-    schedule = _Schedule(table, codes, names, float(mission.land.crawl_height), control_dt, physics_dt, substeps)
-    columns = (*TRACE_COLUMNS, *(f"motor_{j + 1}" for j in range(len(mission.vehicle.rotors))))
+    schedule = Schedule.of(timeline, control_dt, physics_dt, substeps, mission.land.crawl_height)
     out: list = []
 
-    def collect(flying: Future) -> None:
-        for run in _runs(flying.result(), schedule, columns):
+    def collect(flying: Future, group: list[FlownVehicle]) -> None:
+        for run in runs_of(flying.result(), group, schedule):
             out.append(run if reduce is None else reduce(run))
         if progress is not None:
             progress(len(out), len(vehicles))
 
     # The compiled loop lets go of the GIL: the next chunk's vehicles are built meanwhile.
     with ThreadPoolExecutor(1, thread_name_prefix="batch") as flier:
-        flying: Future | None = None
+        flying: tuple[Future, list[FlownVehicle]] | None = None
         for first in range(0, len(vehicles), chunk):
-            group = _Vehicles(mission, controller, vehicles[first : first + chunk], first, timeline, steps, control_dt)
+            group = [
+                _flown(mission, controller, vehicle, first + i, timeline, schedule.steps)
+                for i, vehicle in enumerate(vehicles[first : first + chunk])
+            ]
+            stacked = Stacked(group, schedule)
             if flying is not None:
-                collect(flying)
-            flying = flier.submit(_fly, group, schedule)
+                collect(*flying)
+            flying = (flier.submit(fly, stacked, schedule), group)
         assert flying is not None
-        collect(flying)
+        collect(*flying)
     return out
 
 
@@ -331,14 +216,12 @@ __all__ = [
     "FLEW_TIMELINE",
     "LEFT_VOLUME",
     "NOT_FINITE",
-    "TOUCHED_DOWN",
-    "GROUND_CONTACT",
-    "LAND_DETECTOR",
     "OUTCOMES",
+    "TOUCHED_DOWN",
     "TRACE_COLUMNS",
     "BatchRun",
     "BatchVehicle",
-    "fly_vehicles",
-    "reference_table",
+    "air_model",
+    "runs_of",
     "simulate_batch",
 ]

@@ -133,8 +133,11 @@ class CascadeLaw:
     def _estimator_arrays(self) -> tuple[np.ndarray, ...]:
         if self.estimator is not None:
             return self.estimator.kernel_arrays
-        rotors = len(self.params.rotors)
-        return (np.zeros(16), np.zeros(6), np.zeros((6, 6)), *(np.zeros(n) for n in (6, 4, 1, rotors, rotors)))
+        from offboard.model.kernels import pack_params
+
+        # of the estimator's shapes, so that laws with and without one stack into one batch
+        rotors, packed = len(self.params.rotors), len(pack_params(self.params))
+        return (np.zeros(16), np.zeros(6), np.zeros((6, 6)), *(np.zeros(n) for n in (6, 4, packed, rotors, rotors)))
 
     @property
     def kernel_arrays(self) -> tuple[np.ndarray, ...]:
@@ -209,6 +212,11 @@ class CascadeLaw:
             reference.yaw_rate,
             reference.yaw_acceleration,
         )
+        return self._command(self._result.tolist())
+
+    def last_command(self) -> Command:
+        """The Command of the last step (a compiled loop that stepped the law itself): what
+        ``update`` returned, or its ValueError for a request that was not finite."""
         return self._command(self._result.tolist())
 
     def _command(self, result: list[float]) -> Command:

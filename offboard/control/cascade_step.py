@@ -38,6 +38,19 @@ MEMORY = 18
 FINITE, THRUST, TORQUE, ATTITUDE, BODY_RATES, ATTITUDE_RATES = 0, 1, 2, 5, 8, 11
 LYAPUNOV, FEASIBLE, GIVEN_UP, ESTIMATE = 14, 20, 21, 25
 RESULT = 31
+# the result's fields by name (``flight.csv``'s where it logs them)
+RESULT_COLUMNS = (
+    "finite",
+    "thrust",
+    *("torque_x", "torque_y", "torque_z"),
+    *("roll_cmd", "pitch_cmd", "yaw_cmd"),
+    *("p_cmd", "q_cmd", "r_cmd"),
+    *("attitude_rate_p", "attitude_rate_q", "attitude_rate_r"),
+    *("V_x", "V_y", "V_z", "V_roll", "V_pitch", "V_yaw"),
+    "feasible",
+    *("given_up_thrust", "given_up_torque_x", "given_up_torque_y", "given_up_torque_z"),
+    *("mass_est", "drag_est_x", "drag_est_y", "drag_est_z", "force_est_x", "force_est_y"),
+)
 
 
 def force_model(

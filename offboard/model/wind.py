@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
@@ -124,6 +125,39 @@ def _forming_filter(
     scale = sigma / math.sqrt(float((cd @ covariance @ cd.T).item()))
     numerator, denominator = ss2tf(ad, bd * scale, cd, np.zeros((1, 1)))
     return np.atleast_1d(numerator[0]), denominator
+
+
+@dataclass(frozen=True)
+class Wind:
+    """A gust: the air velocity (ENU [m/s]) rises smoothly (min-jerk over ``rise`` s) from 0 to
+    ``velocity`` at ``start`` s, holds for ``duration`` s and falls back over ``rise`` s.
+
+    The force on the vehicle is :func:`air_drag_force` (quadratic drag on the air-relative
+    velocity, ``drag_area`` = Cd A [m^2]). A steady wind with Dryden turbulence is
+    :class:`WindField`.
+    """
+
+    velocity: tuple[float, float, float] = (3.0, 0.0, 0.0)
+    start: float = 0.0
+    duration: float = math.inf
+    rise: float = 0.5
+    drag_area: float = 0.1
+
+    def air_velocity(self, t: float) -> tuple[float, float, float]:
+        if t <= self.start:
+            return (0.0, 0.0, 0.0)
+        up = (t - self.start) / self.rise if self.rise > 0 else 1.0
+        down = (
+            (self.start + self.rise + self.duration + self.rise - t) / self.rise
+            if self.rise > 0
+            else (1.0 if t < self.start + self.duration else 0.0)
+        )
+        s = max(0.0, min(1.0, up, down))
+        h = s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+        return (self.velocity[0] * h, self.velocity[1] * h, self.velocity[2] * h)
+
+    def force(self, t: float, state: State, linear_drag: float) -> tuple[float, float, float]:
+        return air_drag_force(self.air_velocity(t), state, linear_drag, self.drag_area)
 
 
 class WindField:
