@@ -181,6 +181,7 @@ def simulate(
             telemetry_rate_hz,
             sensor_noise,
         )
+    from offboard.batch.stack import compiled_loop_flies, control_steps, fly_simulated
     from offboard.mixers import mixer_for
     from offboard.model.dynamics import Quadrotor
 
@@ -193,7 +194,7 @@ def simulate(
     mixer = mixer_for(nominal)
     quad = Quadrotor(plant, State(), ground=True)
     timeline = mission.timeline((0.0, 0.0, 0.0), start_yaw)
-    steps = int(math.floor(timeline.duration / control_dt + 1e-9)) + 1
+    steps = control_steps(timeline.duration, control_dt)
     flight = FlightStep(law, nominal)  # what the offboard client feeds its law, too
     flight.start(timeline, mission.land.crawl_height)
 
@@ -201,40 +202,46 @@ def simulate(
     if sensor_noise is not None:
         drawn = np.random.default_rng(seed).standard_normal((steps, 12)) * sensor_noise.stds()
     started = time.perf_counter()
-    from offboard.batch.stack import compiled_loop_flies, fly_simulated
-
     if FLY_COMPILED and compiled_loop_flies(law, air):
-        flown, t, diverged = fly_simulated(
+        log, t, diverged = fly_simulated(
             law, quad, flight, drawn, air, plant, timeline, physics_dt, substeps, mission.land.crawl_height
         )
-        return finish_run(
-            flown,
-            mission,
-            law,
-            plant,
-            timeline,
-            flight,
-            t,
-            started,
-            started,
-            diverged,
-            progress,
-            air,
-            sensor_noise,
-            seed,
-            physics_dt=physics_dt,
-            control_rate_hz=rate,
-            setpoint="torques",
+        warm = started
+    else:
+        noise = None if drawn is None else drawn.tolist()  # plain floats in the loop
+        log, t, diverged, warm = _python_loop(
+            flight, quad, mixer, plant, air, noise, steps, control_dt, physics_dt, substeps, progress, timeline.duration
         )
-    noise = None if drawn is None else drawn.tolist()  # plain floats in the loop
+    return finish_run(
+        log,
+        mission,
+        law,
+        plant,
+        timeline,
+        flight,
+        t,
+        started,
+        warm,
+        diverged,
+        progress,
+        air,
+        sensor_noise,
+        seed,
+        physics_dt=physics_dt,
+        control_rate_hz=rate,
+        setpoint="torques",
+    )
+
+
+def _python_loop(flight, quad, mixer, plant, air, noise, steps, control_dt, physics_dt, substeps, progress, duration):
+    """The torques-mode loop: ``(log, t, diverged, warm)``, ``warm`` the time after the first step."""
     zero_force = (0.0, 0.0, 0.0)
     linear_drag = plant.linear_drag
-
     log: FlightLog | None = None
     diverged = ""
     next_progress = 0.0
     t = 0.0
-    warm = started
+    warm = time.perf_counter()
     for k in range(steps):
         t = k * control_dt
         state = quad.state
@@ -271,27 +278,9 @@ def simulate(
         if k == 0:
             warm = time.perf_counter()
         if progress is not None and t >= next_progress:
-            progress(t, timeline.duration)
+            progress(t, duration)
             next_progress += 1.0
-    return finish_run(
-        log,
-        mission,
-        law,
-        plant,
-        timeline,
-        flight,
-        t,
-        started,
-        warm,
-        diverged,
-        progress,
-        air,
-        sensor_noise,
-        seed,
-        physics_dt=physics_dt,
-        control_rate_hz=rate,
-        setpoint="torques",
-    )
+    return log, t, diverged, warm
 
 
 # The torques mode of a section 4 law flies the compiled loop (offboard.batch.flight_kernel), the

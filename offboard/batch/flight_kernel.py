@@ -1,6 +1,8 @@
-"""The batch simulator's loop (:mod:`offboard.batch.simulator`), compiled: ``offboard.sim.simulate``'s
-torques-mode loop over every vehicle of a chunk, a numba thread per core over the vehicles, each
-step made of the compiled form of the function the scalar loop calls for it."""
+"""The compiled torques-mode loop of ``offboard.sim.simulate``, over every vehicle of a stack (a
+numba thread per core over the vehicles): what ``simulate`` flies for one section 4 law and the
+batch simulator (:mod:`offboard.batch.simulator`) for many. Each step is made of the compiled form
+of the function the Python loop calls for it; its inputs are built in :mod:`offboard.batch.stack`.
+"""
 
 from __future__ import annotations
 

@@ -49,8 +49,7 @@ class Schedule:
     @classmethod
     def of(cls, timeline, control_dt: float, physics_dt: float, substeps: int, crawl_top: float) -> Schedule:
         """The steps of ``timeline`` as the scalar loop counts them."""
-        steps = int(math.floor(timeline.duration / control_dt + 1e-9)) + 1
-        table, codes, names = reference_table(timeline, steps, control_dt)
+        table, codes, names = reference_table(timeline, control_steps(timeline.duration, control_dt), control_dt)
         return cls(table, codes, names, float(crawl_top), control_dt, physics_dt, substeps)
 
     @property
@@ -59,6 +58,11 @@ class Schedule:
 
     def segment(self, name: str) -> int:
         return self.names.index(name) if name in self.names else -1
+
+
+def control_steps(duration: float, control_dt: float) -> int:
+    """The control steps of a flight of ``duration`` s: t = 0, control_dt, ... up to the end."""
+    return int(math.floor(duration / control_dt + 1e-9)) + 1
 
 
 def reference_table(timeline, steps: int, control_dt: float) -> tuple[np.ndarray, np.ndarray, list[str]]:
