@@ -126,6 +126,7 @@ class Stacked:
         self.linear_drag = np.zeros(n)
         self.drag_area = np.zeros(n)
         times = [k * schedule.control_dt for k in range(steps)]  # as the scalar loop computes t
+        clock = np.array(times)
         for i, vehicle in enumerate(vehicles):
             if vehicle.noise is not None:
                 self.noise[i] = vehicle.noise
@@ -133,9 +134,12 @@ class Stacked:
                 self.windy[i] = True
                 self.linear_drag[i] = vehicle.linear_drag
                 self.drag_area[i] = vehicle.air.drag_area
-                velocities = chain.from_iterable(map(vehicle.air.air_velocity, times))
-                self.air[i] = np.fromiter(velocities, float, count=3 * steps).reshape(steps, 3)
-        self.trace = np.full((n, steps, MOTORS + rotors), np.nan)
+                if hasattr(vehicle.air, "air_velocities"):
+                    self.air[i] = vehicle.air.air_velocities(clock)
+                else:
+                    velocities = chain.from_iterable(map(vehicle.air.air_velocity, times))
+                    self.air[i] = np.fromiter(velocities, float, count=3 * steps).reshape(steps, 3)
+        self.trace = np.empty((n, steps, MOTORS + rotors))  # the kernel writes every column of the rows it flies
         self.rows = np.zeros(n, dtype=np.int64)
         self.outcome = np.zeros(n, dtype=np.int64)
 

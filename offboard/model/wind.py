@@ -161,8 +161,9 @@ class Wind:
 
 
 class WindField:
-    """The air velocity at vehicle time t: steady + turbulence (advanced on demand, t must not
-    go back by more than a filter step; a new ``seed`` repeats nothing of another)."""
+    """The air velocity at vehicle time t: steady + turbulence, whose samples (one per
+    ``TURBULENCE_DT``, the filters' step) are drawn on demand; a new ``seed`` repeats nothing of
+    another."""
 
     def __init__(self, spec: WindSpec, seed: int = 0) -> None:
         self.spec = spec
@@ -174,6 +175,9 @@ class WindField:
         self._filters: list[tuple[NDArray[np.float64], NDArray[np.float64]]] | None = None
         self.sigmas = (0.0, 0.0, 0.0)
         self.lengths = (0.0, 0.0, 0.0)
+        # the samples drawn so far (ENU) and the time each takes over, the filter steps summed
+        self._gusts = np.zeros((0, 3))
+        self._times = np.zeros(0)
         if spec.turbulence != "none":
             carry = max(math.sqrt(sum(v * v for v in self.steady)), MIN_CARRY_SPEED)
             self.sigmas, self.lengths = dryden_parameters(spec.turbulence, spec.reference_height)
@@ -185,16 +189,12 @@ class WindField:
             self._memory = [np.zeros(len(a) - 1) for _, a in self._filters]
             # start from the stationary distribution: run the filters for ten of their time constants
             self._filter_block(min(int(10.0 * max(self.lengths) / carry / TURBULENCE_DT) + 1, 1_000_000))
-            self._block = self._filter_block(BLOCK)
-            self._index = -1
-        self._t = 0.0
-        self._gust = (0.0, 0.0, 0.0)
 
     def describe(self) -> dict[str, Any]:
         return {**self.spec.model_dump(), "sigma_uvw": self.sigmas, "length_uvw": self.lengths}
 
-    def _filter_block(self, steps: int) -> list[tuple[float, float, float]]:
-        """The next ``steps`` turbulence samples (u, v, w), ENU, the filters' memory carried on."""
+    def _filter_block(self, steps: int) -> NDArray[np.float64]:
+        """The next ``steps`` turbulence samples, (steps, 3) ENU, the filters' memory carried on."""
         from scipy.signal import lfilter
 
         noise = self._rng.standard_normal((3, steps))
@@ -205,23 +205,43 @@ class WindField:
             axes.append(out)
         ex, ey = self._along
         u, v, w = axes
-        return list(zip((u * ex - v * ey).tolist(), (u * ey + v * ex).tolist(), w.tolist(), strict=True))
+        return np.column_stack((u * ex - v * ey, u * ey + v * ex, w))
 
-    def _advance(self) -> None:
-        self._index += 1
-        if self._index >= len(self._block):
-            self._block = self._filter_block(BLOCK)
-            self._index = 0
-        self._gust = self._block[self._index]
+    def _draw_until(self, t: float) -> None:
+        """Draw samples until the last one's time is past ``t`` (to 1 ns)."""
+        while not (len(self._times) and self._times[-1] > t + 1e-9):
+            start = self._times[-1] if len(self._times) else 0.0
+            steps = np.cumsum(np.concatenate(([start], np.full(BLOCK, TURBULENCE_DT))))[1:]  # summed in order
+            self._times = np.concatenate((self._times, steps))
+            self._gusts = np.concatenate((self._gusts, self._filter_block(BLOCK)))
+
+    def _taken(self, times: NDArray[np.float64]) -> NDArray[np.intp]:
+        """How many samples have taken over by each of ``times`` [s]: those whose time is at most it."""
+        self._draw_until(float(np.max(times)))
+        return np.searchsorted(self._times, times + 1e-9, side="right")
+
+    def air_velocities(self, times: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The air velocity (ENU [m/s]) at each of ``times`` [s]: (len(times), 3)."""
+        times = np.asarray(times, dtype=float)
+        out = np.zeros((len(times), 3))
+        if self._filters is not None and len(times):
+            taken = self._taken(times)
+            drawn = taken > 0
+            out[drawn] = self._gusts[taken[drawn] - 1]
+        velocities: NDArray[np.float64] = np.asarray(self.steady) + out
+        return velocities
 
     def air_velocity(self, t: float) -> tuple[float, float, float]:
-        if self._filters is not None:
-            while self._t + TURBULENCE_DT <= t + 1e-9:
-                self._advance()
-                self._t += TURBULENCE_DT
-        g = self._gust
-        s = self.steady
-        return (s[0] + g[0], s[1] + g[1], s[2] + g[2])
+        """:meth:`air_velocities` at one time (without building arrays: the vehicle asks each tick)."""
+        sx, sy, sz = self.steady
+        if self._filters is None:
+            return (sx + 0.0, sy + 0.0, sz + 0.0)
+        self._draw_until(t)
+        taken = int(self._times.searchsorted(t + 1e-9, side="right"))
+        if taken == 0:
+            return (sx + 0.0, sy + 0.0, sz + 0.0)
+        gx, gy, gz = self._gusts[taken - 1].tolist()
+        return (sx + gx, sy + gy, sz + gz)
 
     def force(self, t: float, state: State, linear_drag: float) -> tuple[float, float, float]:
         return air_drag_force(self.air_velocity(t), state, linear_drag, self.drag_area)
