@@ -40,6 +40,20 @@ def test_turbulence_has_its_sigma_and_a_seed_repeats_it():
     assert calm.air_velocity(3.0) == (1.0, 2.0, 0.0)
 
 
+@pytest.mark.parametrize("turbulence", ["none", "moderate"])
+def test_air_velocities_at_once_are_the_air_velocity_asked_tick_by_tick(turbulence):
+    """Across a block of samples (4096 filter steps), on the control steps' clock and off it."""
+    spec = WindSpec(velocity=(2.0, -1.5, 0.2), turbulence=turbulence)
+    times = np.concatenate((np.arange(0, 11000) * 0.004, 44.0 + np.sort(np.random.default_rng(2).uniform(0, 9, 500))))
+    ticked = WindField(spec, seed=4)
+    one_by_one = np.array([ticked.air_velocity(t) for t in times.tolist()])
+    at_once = WindField(spec, seed=4).air_velocities(times)
+    assert np.array_equal(at_once, one_by_one)
+    assert np.array_equal(WindField(spec, seed=4).air_velocities(times[:10]), one_by_one[:10])
+    if turbulence != "none":
+        assert len({tuple(v) for v in at_once.tolist()}) > 1000  # the gusts move at each filter step
+
+
 def test_wind_options_and_sections_are_checked():
     assert parse_wind(None) is None
     assert parse_wind("3,0,0").velocity == (3.0, 0.0, 0.0)
