@@ -28,7 +28,8 @@ Two writers share the row layout: ``FlightLog`` keeps rows in memory (the simula
 writes both files at once; ``FlightLogWriter`` streams rows to disk as it flies (the offboard
 client), flushing every row by default, and writes ``summary.json`` on ``close()`` (also from
 ``with`` blocks and ``__del__``, so every exit path leaves a complete log). The row path is
-plain floats and one ``%``-format per row: no pandas, no numpy.
+plain floats and one ``%``-format per row, no numpy; a compiled loop's rows come at once from its
+arrays (``LogLayout.rows_of_columns``, ``FlightLog.extend``).
 """
 
 from __future__ import annotations
