@@ -2,6 +2,10 @@
 numba thread per core over the vehicles): what ``simulate`` flies for one section 4 law and the
 batch simulator (:mod:`offboard.batch.simulator`) for many. Each step is made of the compiled form
 of the function the Python loop calls for it; its inputs are built in :mod:`offboard.batch.stack`.
+
+numba keys the cached loop on this file alone: after editing a function it calls (the law's step
+and what that calls, the filters, the mixer, the plant), delete ``__pycache__/flight_kernel.*``
+(tests/test_batch_simulator.py fails until then).
 """
 
 from __future__ import annotations
