@@ -196,7 +196,7 @@ def simulate(
     timeline = mission.timeline((0.0, 0.0, 0.0), start_yaw)
     steps = control_steps(timeline.duration, control_dt)
     flight = FlightStep(law, nominal)  # what the offboard client feeds its law, too
-    flight.start(timeline, mission.land.crawl_height)
+    flight.start(timeline, mission.land.crawl_height, mission.land.ground_search)
 
     drawn = None
     if sensor_noise is not None:

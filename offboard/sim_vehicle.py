@@ -126,7 +126,7 @@ def fly_vehicle(
 
     state = vehicle.estimate
     timeline = mission.timeline((state.x, state.y, state.z), start_yaw)
-    flight.start(timeline, state.z + mission.land.crawl_height)
+    flight.start(timeline, state.z + mission.land.crawl_height, state.z + mission.land.ground_search)
     t0 = None
     log: FlightLog | None = None
     diverged = ""

@@ -65,3 +65,16 @@ def test_a_vehicle_on_the_ground_whose_estimate_drifts_down_is_on_the_ground():
             touched = t
             break
     assert touched is not None and touched < 0.4
+
+
+def test_a_vehicle_held_up_above_the_ceiling_is_not_on_the_ground_but_its_land_detector_is_believed():
+    """An updraft or an obstacle 3 m up holds the vehicle at little thrust as the ground would."""
+    detector = TouchdownDetector(HOVER)
+    detector.ceiling = 1.0
+    assert _descend(detector, ground=3.0, thrust_on_ground=0.5 * HOVER) is None
+    detector.ceiling = 3.5
+    assert _descend(detector, ground=3.0, thrust_on_ground=0.5 * HOVER) is not None
+    detector.reset()  # a new flight forgets the ceiling
+    assert detector.ceiling == float("inf")
+    detector.ceiling = 1.0
+    assert detector.update(0.0, State(z=3.0), ReferencePoint(position=(0.0, 0.0, 2.0)), 0.5 * HOVER, True)

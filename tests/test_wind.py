@@ -10,7 +10,7 @@ from offboard.cli import main
 from offboard.errors import InputError
 from offboard.missions import load_mission
 from offboard.model.wind import TURBULENCE_DT, WindField, WindSpec, dryden_parameters, parse_wind
-from offboard.sim import simulate
+from offboard.sim import Wind, simulate
 
 
 def test_dryden_intensities_grow_with_the_level_and_follow_mil_f_8785c():
@@ -137,3 +137,28 @@ def test_the_force_estimate_learns_nothing_while_the_ground_carries_the_take_off
     force = log.column("force_est_x")[hover]
     assert 1.8 < force[-1] < 2.6, force[-1]
     assert log.column("error")[hover].max() < 0.03, log.column("error")[hover].max()
+
+
+UPDRAFT_HOP = """\
+description: a short hop, landing into an updraft
+vehicle: x500
+controller: backstepping
+setpoint: attitude
+takeoff_altitude: 0.6
+segments:
+  - {type: step, offset: [0.4, -0.2, 0.1], duration: 1.5}
+land: {speed: 1.0, settle: 0.2, crawl_height: 0.1}
+"""
+
+
+def test_an_updraft_that_holds_the_vehicle_up_is_no_touchdown(tmp_path):
+    """Held 3 m or more above the take-off height at little thrust, the vehicle is in an updraft,
+    not on the ground: the descent ends without touchdown (fly then hands over to AUTO.LAND)."""
+    path = tmp_path / "hop.yaml"
+    path.write_text(UPDRAFT_HOP)
+    mission = load_mission(path)
+    calm = simulate(mission)
+    assert calm.meta["touchdown"].startswith("ground contact") and calm.column("z")[-1] < 0.05
+    lifted = simulate(mission, wind=Wind(velocity=(0.0, 0.0, 6.0), start=1.0, rise=0.2, drag_area=1.0))
+    assert lifted.meta["touchdown"] is None
+    assert lifted.column("z")[-1] > 3.0 and lifted.column("t")[-1] >= lifted.meta["duration"] - 0.01

@@ -132,7 +132,7 @@ def _flown(mission, controller, vehicle: BatchVehicle, index: int, timeline, ste
             f"vehicle {index}: {len(plant.rotors)} rotors, the mission's vehicle has {len(nominal.rotors)}"
         )
     flight = FlightStep(law, nominal)
-    flight.start(timeline, mission.land.crawl_height)
+    flight.start(timeline, mission.land.crawl_height, mission.land.ground_search)
     noise = None
     if vehicle.sensor_noise is not None:
         noise = np.random.default_rng(vehicle.seed).standard_normal((steps, 12)) * vehicle.sensor_noise.stds()

@@ -2,7 +2,7 @@
 share, so both feed their law the same way.
 
     step = FlightStep(controller, params)                 # once per flight
-    step.start(timeline, crawl_top)                       # at arming (the timeline starts)
+    step.start(timeline, crawl_top, ground_ceiling)       # at arming (the timeline starts)
     out = step.update(t, estimate)                        # on each estimator sample answered
     touched = step.land(out, on_ground)                   # after the caller's safety checks
 
@@ -58,13 +58,15 @@ class FlightStep:
         self.timeline: Plan | None = None
         self.crawl_top = math.inf
 
-    def start(self, timeline: Plan, crawl_top: float = math.inf) -> None:
+    def start(self, timeline: Plan, crawl_top: float = math.inf, ground_ceiling: float = math.inf) -> None:
         """A new flight: ``timeline`` from t = 0; the landing crawls, and the take-off learns no
-        estimates, below height ``crawl_top`` [m]."""
+        estimates, below height ``crawl_top`` [m]; no ground contact is believed above
+        ``ground_ceiling`` [m] (``TouchdownDetector.ceiling``)."""
         self.timeline = timeline
         self.crawl_top = crawl_top
         self.controller.reset()
         self.touchdown.reset()
+        self.touchdown.ceiling = ground_ceiling
         if self.velocity_filter is not None:
             self.velocity_filter.reset()
 

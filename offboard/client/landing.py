@@ -9,10 +9,15 @@ vehicle descends until contact is detected, and only then do the motors spool do
 Contact is either the autopilot's own land detector (EXTENDED_SYS_STATE on ground), or the
 vehicle being held up: for ``hold_time`` the reference is at least ``gap`` below the estimate,
 the law asks for less than ``thrust_ratio`` of the hover thrust, and yet the vertical speed does
-not fall by more than ``max_sink``. In the air that little thrust would speed the descent up by
-``(1 - thrust_ratio) g hold_time`` (0.37 m/s); only the ground (or a landing pad) holds it. The
-speed itself is not asked to be zero: near the ground PX4's EKF2 was seen to report a steady
-descent of 0.3 m/s while the vehicle lay on it.
+not fall by more than ``max_sink``. In still air that little thrust would speed the descent up by
+``(1 - thrust_ratio) g hold_time`` (0.37 m/s); near the ground only the ground (or a landing pad)
+holds it. Higher up an updraft or an obstacle can hold it so too (``simulate`` of a 6 m/s updraft
+held a vehicle 3.5 m up at 61 % of hover thrust), and a spool-down there would drop it: contact
+counts only below the ``ceiling``, which the flight sets ``land.ground_search`` above the take-off
+height (the estimate's drift the descent allows for); above it the descent ends without
+touchdown and the autopilot's AUTO.LAND finds the ground. The speed itself is not asked to be
+zero: near the ground PX4's EKF2 was seen to report a steady descent of 0.3 m/s while the vehicle
+lay on it.
 """
 
 from __future__ import annotations
@@ -25,9 +30,10 @@ from numpy.typing import NDArray
 from offboard.model.jit import njit
 
 # the detector's memory (TouchdownDetector.memory): when the hold began (NaN: not holding), the
-# vertical speed then, and why touchdown was declared (one of the codes below)
-SINCE, SPEED_THEN, TOUCHED = range(3)
-MEMORY = 3
+# vertical speed then, why touchdown was declared (one of the codes below) and the height above
+# which no ground is believed to hold the vehicle up
+SINCE, SPEED_THEN, TOUCHED, CEILING = range(4)
+MEMORY = 4
 NOT_YET, LAND_DETECTOR, GROUND_CONTACT = 0, 1, 2
 
 
@@ -52,7 +58,8 @@ def touchdown_step(
     if on_ground:
         memory[TOUCHED] = LAND_DETECTOR
         return LAND_DETECTOR
-    pushing_down = reference_z < z - gap and thrust < thrust_ratio * hover_thrust  # False for NaN
+    # above the ceiling, what holds the vehicle up is air (an updraft) or an obstacle, not the ground
+    pushing_down = reference_z < z - gap and thrust < thrust_ratio * hover_thrust and z <= memory[CEILING]
     since = memory[SINCE]
     if not pushing_down or (since == since and vz < memory[SPEED_THEN] - max_sink):
         memory[SINCE] = math.nan
@@ -98,8 +105,18 @@ class TouchdownDetector:
         """``(hover_thrust, hold_time, gap, max_sink, thrust_ratio)``, as :func:`touchdown_step` takes them."""
         return (self.hover_thrust, self.hold_time, self.gap, self.max_sink, self.thrust_ratio)
 
+    @property
+    def ceiling(self) -> float:
+        """The estimate's height [m] above which ground contact is not believed (the land detector
+        still is): held up there, the vehicle meets air or an obstacle. Default: none."""
+        return float(self.memory[CEILING])
+
+    @ceiling.setter
+    def ceiling(self, height: float) -> None:
+        self.memory[CEILING] = height
+
     def reset(self) -> None:
-        self.memory[:] = (math.nan, 0.0, NOT_YET)
+        self.memory[:] = (math.nan, 0.0, NOT_YET, math.inf)
         self.touched = ""
 
     def update(self, t: float, state, reference, thrust: float | None, on_ground: bool | None) -> bool:

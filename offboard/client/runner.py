@@ -248,7 +248,8 @@ class OffboardClient(LinkSetup, ControlLoop):
         state = self._latest_state
         timeline = self.mission.timeline((state.x, state.y, state.z), state.yaw)
         self._plan = FlightPlan(timeline, (state.x, state.y, state.z), self.mission.limits, self.mission.geofence)
-        self.flight_step.start(self._plan, state.z + self.mission.land.crawl_height)
+        land = self.mission.land
+        self.flight_step.start(self._plan, state.z + land.crawl_height, state.z + land.ground_search)
         self.safety.reset()
         self._set_phase(Phase.FLYING)  # the next control step starts the timeline
 
