@@ -13,7 +13,8 @@ mode uses) and the motor commands are held constant (zero-order hold) over
 ``1 / (control_rate_hz * physics_dt)`` RK4 steps of the plant (``Quadrotor.step``), which
 starts on the ground at the origin (``ground=True``). The plant's parameters may differ from
 the controller's nominal ones (robustness: heavier, more inertia; the controller never
-knows). This is the ``torques`` mode (ideal inner loops); ``setpoint="attitude"``, ``"rates"``,
+knows). This is the ``torques`` mode (ideal inner loops; for the section 4 laws its loop runs
+compiled, ``offboard.batch.stack.fly_simulated``, the same steps); ``setpoint="attitude"``, ``"rates"``,
 ``"actuators"`` or ``"position"`` fly the mission through the mock vehicle's autopilot instead
 (``offboard.sim_vehicle``), as ``fly`` flies the embedded mock.
 
@@ -43,9 +44,9 @@ from offboard.missions.schema import SETPOINT_MODES as MISSION_SETPOINTS
 from offboard.model.frames import tilt_angles
 from offboard.model.state import State
 from offboard.model.wind import Wind
+from offboard.setpoint_modes import SIMULATED_SETPOINTS
 
 __all__ = ["SensorNoise", "Wind", "WindModel", "make_mission_controller", "mission_law", "simulate"]
-from offboard.setpoint_modes import SIMULATED_SETPOINTS
 
 Vec3 = tuple[float, float, float]
 
