@@ -180,11 +180,19 @@ def test_tune_cli_writes_a_mission_that_loads(short_path, tmp_path, capsys):
     out = tmp_path / "tuned.yaml"
     argv = ["tune", str(short_path), "--workers", "1", "--generations", "1", "--popsize", "2", "--runs-per-eval", "1"]
     assert main([*argv, "--gains", "x.*", "--out", str(out), "--plot", str(tmp_path / "t.png")]) == 0
-    text = capsys.readouterr().out
+    captured = capsys.readouterr()
+    text = captured.out
     assert "start" in text and "tuned" in text and f"wrote {out}" in text
     tuned = load_mission(out)
     assert set(tuned.gains) == {"x"} and np.isfinite(list(tuned.gains["x"].values())).all()
     assert out.read_text().startswith("# quad-offboard tune short")
+    assert "tuned in" not in captured.err
+    # torques mode (the batch simulator) is no mission mode: the mission keeps its own, and says so
+    assert main([*argv, "--setpoint", "torques", "--out", str(out)]) == 0
+    assert load_mission(out).setpoint == "attitude"
+    assert f"tuned in torques mode, which no mission flies; {out} flies them in attitude mode" in (
+        capsys.readouterr().err
+    )
 
 
 def test_tune_refuses_a_px4_check_it_cannot_fly_before_the_search(short_path, tmp_path, capsys, monkeypatch):

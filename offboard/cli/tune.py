@@ -242,6 +242,12 @@ def run(args) -> int:
         f"{outcome.evaluations} evaluations, {outcome.generations} generations in {outcome.wall_time:.0f} s; "
         f"wrote {out} (mission {tuned.name}, {tuned.controller}, {tuned.setpoint})"
     )
+    if tuned.setpoint != setpoint:
+        print(
+            f"quad-offboard tune: these gains were tuned in {setpoint} mode, which no mission flies; {out} "
+            f"flies them in {tuned.setpoint} mode: check them there (quad-offboard robustness {out}) first",
+            file=sys.stderr,
+        )
     if args.plot:
         from offboard.batch.plots import plot_tuning
 
