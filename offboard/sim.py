@@ -70,6 +70,19 @@ class SensorNoise:
         return np.repeat([self.position, self.velocity, self.attitude, self.rate], 3)
 
 
+def wind_model(mission, wind, seed: int) -> WindModel | None:
+    """The wind ``simulate`` flies for its ``wind`` argument: the object itself, a steady
+    :class:`Wind` for an ENU air velocity, the mission's ``wind`` section for None (None: still air)."""
+    if wind is None and mission.wind is not None:
+        from offboard.model.wind import WindField
+
+        return WindField(mission.wind, seed)
+    if wind is None or hasattr(wind, "force"):
+        return wind
+    east, north, up = wind
+    return Wind(velocity=(float(east), float(north), float(up)))
+
+
 def _substeps(physics_dt: float, control_rate_hz: float) -> int:
     if not physics_dt > 0 or not control_rate_hz > 0:
         raise InputError(f"physics_dt ({physics_dt}) and control_rate_hz ({control_rate_hz}) must be positive")
@@ -149,18 +162,9 @@ def simulate(
     if mode in MISSION_SETPOINTS and mode != mission.setpoint:
         # as fly --setpoint: the mode flown becomes the mission's, and so do the law's defaults for it
         mission = mission.replace(setpoint=mode)
-    if wind is None and mission.wind is not None:
-        from offboard.model.wind import WindField
-
-        wind = WindField(mission.wind, seed)
     if mode not in SIMULATED_SETPOINTS:
         raise InputError(f"setpoint {setpoint!r}: expected one of {', '.join(SIMULATED_SETPOINTS)}")
-    air: WindModel | None
-    if wind is None or hasattr(wind, "force"):
-        air = wind
-    else:  # a steady wind from t = 0
-        east, north, up = wind
-        air = Wind(velocity=(float(east), float(north), float(up)))
+    air = wind_model(mission, wind, seed)
     if sensor_noise is True:
         sensor_noise = SensorNoise()
     if mode != "torques":

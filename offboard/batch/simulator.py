@@ -94,20 +94,14 @@ class BatchRun:
 
 
 def air_model(mission, wind, seed: int):
-    """The wind ``simulate`` flies for its ``wind`` argument (None: still air), refused when the
-    compiled loop cannot fly it (no ``air_velocity(t)``)."""
-    from offboard.model.wind import Wind
+    """``offboard.sim.wind_model``, refused when the compiled loop cannot fly it (no
+    ``air_velocity(t)``)."""
+    from offboard.sim import wind_model
 
-    if wind is None and mission.wind is not None:
-        from offboard.model.wind import WindField
-
-        return WindField(mission.wind, seed)
-    if wind is None or hasattr(wind, "force"):
-        if wind is not None and not hasattr(wind, "air_velocity"):
-            raise InputError(f"wind {type(wind).__name__}: the batch simulator needs its air_velocity(t)")
-        return wind
-    east, north, up = wind
-    return Wind(velocity=(float(east), float(north), float(up)))
+    air = wind_model(mission, wind, seed)
+    if air is not None and not hasattr(air, "air_velocity"):
+        raise InputError(f"wind {type(air).__name__}: the batch simulator needs its air_velocity(t)")
+    return air
 
 
 def _flown(mission, controller, vehicle: BatchVehicle, index: int, timeline, steps: int) -> FlownVehicle:
