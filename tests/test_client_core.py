@@ -18,6 +18,7 @@ from offboard.client.status import (
     VehicleStatus,
     check_transition,
 )
+from offboard.client.supervision import telemetry_silence
 from offboard.control.base import Command
 from offboard.link import px4
 from offboard.model.state import State
@@ -263,3 +264,16 @@ def test_growth_monitor_watches_v_where_there_is_one_and_labelled_error_norms_ot
     command = make_controller("pid", load_params("x500")).update(0.0, State(z=2.0), ReferencePoint(position=(0, 0, 2)))
     assert not command.lyapunov and set(command.error_norms) == {"position", "velocity", "attitude", "rates"}
     assert _monitor().check(0.0, State(z=2.0), ReferencePoint(position=(0.0, 0.0, 2.0)), command) is None
+
+
+def test_telemetry_silence_tells_a_lost_link_from_a_silent_estimator():
+    assert telemetry_silence(0.5, link_silent=0.01, state_silent=0.02, state_behind=0.0) is None
+    assert telemetry_silence(0.5, link_silent=None, state_silent=None, state_behind=None) is None
+    assert telemetry_silence(0.5, link_silent=0.6, state_silent=0.6, state_behind=0.0).startswith("link lost")
+    # the vehicle keeps talking without a state: the estimator stream, by either clock
+    assert telemetry_silence(0.5, link_silent=0.01, state_silent=0.6, state_behind=0.0).startswith("telemetry stale")
+    behind = telemetry_silence(0.5, link_silent=0.01, state_silent=0.1, state_behind=0.7)
+    assert behind.startswith("telemetry stale") and "0.70 s of vehicle time" in behind
+    # silence everywhere, the link's last word a little after the last state: still the link
+    both = telemetry_silence(0.5, link_silent=0.45, state_silent=0.51, state_behind=0.0)
+    assert both.startswith("link lost") and "0.45 s" in both and "0.51 s" in both

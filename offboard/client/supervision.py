@@ -33,6 +33,33 @@ def command_name(command: int) -> str:
     return entry.name if entry is not None else str(command)
 
 
+def telemetry_silence(
+    stale: float, link_silent: float | None, state_silent: float | None, state_behind: float | None
+) -> str | None:
+    """Why the flight has lost its vehicle, or None: the link silent (``link_silent``, seconds since
+    any valid message), or the position/attitude stream silent while the link is not, by wall
+    clock (``state_silent``) or by the vehicle's own clock (``state_behind``: its newest time stamp
+    minus the newest state's). None of an argument means not heard yet. ``stale`` is the limit."""
+    if link_silent is not None and link_silent > stale:
+        return f"link lost: nothing heard from the vehicle for {link_silent:.2f} s"
+    if state_behind is not None and state_behind > stale:
+        return (
+            f"telemetry stale: no position/attitude sample for {state_behind:.2f} s of vehicle time "
+            f"while the vehicle keeps talking"
+        )
+    if state_silent is not None and state_silent > stale:
+        # a radio that goes silent ends the state stream a little before its other streams (and the
+        # control loop takes the last state after it arrived): a link quiet for most of the window
+        # is the link, not the estimator
+        if link_silent is not None and link_silent > stale / 2:
+            return (
+                f"link lost: nothing heard from the vehicle for {link_silent:.2f} s "
+                f"(no position/attitude sample for {state_silent:.2f} s)"
+            )
+        return f"telemetry stale: no position/attitude sample for {state_silent:.2f} s"
+    return None
+
+
 class Supervision(ClientBase):
     """Monitors, commands and the abort of :class:`~offboard.client.runner.OffboardClient`."""
 
@@ -48,23 +75,16 @@ class Supervision(ClientBase):
         if self._trip is not None:
             raise Abort(self._trip, action=px4.HOLD)
         now = time.perf_counter()
-        stale = self.limits.stale_telemetry
         heard = self.link.last_receive_wall
-        if heard is not None and now - heard > stale:
-            raise Abort(f"link lost: nothing heard from the vehicle for {now - heard:.2f} s", action=px4.LAND)
         state = self.telemetry.latest
-        if state is not None:
-            behind = self.telemetry.vehicle_time - state.t
-            if behind > stale:
-                raise Abort(
-                    f"telemetry stale: no position/attitude sample for {behind:.2f} s of vehicle time "
-                    f"while the vehicle keeps talking",
-                    action=px4.LAND,
-                )
-            if self._state_wall_age() > stale:
-                raise Abort(
-                    f"telemetry stale: no position/attitude sample for {self._state_wall_age():.2f} s", action=px4.LAND
-                )
+        reason = telemetry_silence(
+            self.limits.stale_telemetry,
+            link_silent=None if heard is None else now - heard,
+            state_silent=None if self._last_state_wall is None else now - self._last_state_wall,
+            state_behind=None if state is None else self.telemetry.vehicle_time - state.t,
+        )
+        if reason is not None:
+            raise Abort(reason, action=px4.LAND)
         if self.phase in ARMED_PHASES and self.phase is not Phase.ARMING:
             if not self.status.armed and not allow_mode_change:
                 raise Abort(f"vehicle disarmed in flight (mode {self.status.mode})", action=None)
@@ -74,11 +94,6 @@ class Supervision(ClientBase):
                     f"or another pilot took over",
                     action=None,
                 )
-
-    def _state_wall_age(self) -> float:
-        if self._last_state_wall is None:
-            return 0.0
-        return time.perf_counter() - self._last_state_wall
 
     async def _watch(self, done: Callable[[], bool], allow_mode_change: bool = False) -> bool:
         while not done():
