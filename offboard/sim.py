@@ -186,7 +186,7 @@ def simulate(
             telemetry_rate_hz,
             sensor_noise,
         )
-    from offboard.batch.stack import compiled_loop_flies, control_steps, fly_simulated
+    from offboard.batch.stack import compiled_loop_flies, control_steps, fly_simulated, load_flight_kernel
     from offboard.mixers import mixer_for
     from offboard.model.dynamics import Quadrotor
 
@@ -206,8 +206,11 @@ def simulate(
     drawn = None
     if sensor_noise is not None:
         drawn = np.random.default_rng(seed).standard_normal((steps, 12)) * sensor_noise.stds()
+    compiled = FLY_COMPILED and compiled_loop_flies(law, air)
+    if compiled:
+        load_flight_kernel()  # before the clock: a first run after installing compiles it here
     started = time.perf_counter()
-    if FLY_COMPILED and compiled_loop_flies(law, air):
+    if compiled:
         log, t, diverged = fly_simulated(
             law, quad, flight, drawn, air, plant, timeline, physics_dt, substeps, mission.land.crawl_height
         )
@@ -235,6 +238,7 @@ def simulate(
         physics_dt=physics_dt,
         control_rate_hz=rate,
         setpoint="torques",
+        loop="compiled" if compiled else "python",
     )
 
 

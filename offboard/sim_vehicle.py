@@ -201,6 +201,7 @@ def fly_vehicle(
         latency=latency,
         telemetry_rate_hz=vehicle.control_rate_hz / sample_every,
         estimator=None if estimator is None else estimator.describe(),
+        loop="python",
     )
     log.meta["seen"] = _seen_summary(log)
     return log

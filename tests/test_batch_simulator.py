@@ -78,7 +78,8 @@ def _assert_same_log(compiled, python, i):
     assert a.shape == b.shape, i
     assert (np.isnan(a) == np.isnan(b)).all(), i
     assert np.nanmax(np.abs(a - b)) <= 1e-9, i
-    untimed = ("wall_time", "real_time_factor")
+    assert (compiled.meta["loop"], python.meta["loop"]) == ("compiled", "python"), i
+    untimed = ("wall_time", "real_time_factor", "loop")
     assert {k: v for k, v in compiled.meta.items() if k not in untimed} == {
         k: v for k, v in python.meta.items() if k not in untimed
     }, i

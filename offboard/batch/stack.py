@@ -188,6 +188,11 @@ def compiled_loop_flies(law, air) -> bool:
     return isinstance(law, CascadeLaw) and law.channels.own and (air is None or hasattr(air, "air_velocity"))
 
 
+def load_flight_kernel() -> None:
+    """Load the compiled loop from numba's cache (compile it, the first time after installing)."""
+    import offboard.batch.flight_kernel  # noqa: F401
+
+
 def fly_simulated(law, quad, flight, noise, air, plant, timeline, physics_dt: float, substeps: int, crawl_top: float):
     """``simulate``'s torques-mode loop for one vehicle, compiled (its arrays are these objects'
     own, stepped as the Python loop steps them): ``(log, t, diverged)`` as that loop leaves them,

@@ -158,9 +158,10 @@ def run(args) -> int:
     log.write(log_dir)
     summary = log.summary()
     meta = log.meta
+    how = "the compiled loop" if meta.get("loop") == "compiled" else "after the first step's JIT warm-up"
     footer = (
         f"{meta['simulated']:.2f} s simulated in {meta['wall_time']:.2f} s "
-        f"({meta['real_time_factor']:.0f}x real time after the first step's JIT warm-up); log: {log_dir}"
+        f"({meta['real_time_factor']:.0f}x real time, {how}); log: {log_dir}"
     )
     rows = _format_rows(summary)
     if tty:
