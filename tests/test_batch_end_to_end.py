@@ -50,6 +50,17 @@ def test_process_pool_dask_and_in_process_agree_run_for_run(short_path):
     assert len({r.rmse for r in pooled}) == 4  # the scenarios differ, and so do their flights
 
 
+def test_a_batch_the_simulator_flies_alone_starts_no_worker_process():
+    from offboard.batch.runner import ProcessPoolBackend, flies_together
+
+    assert flies_together("sliding_mode", "torques")
+    assert not flies_together("pid", "torques") and not flies_together("backstepping", "attitude")
+    with open_backend(workers=2, processes_needed=False) as backend:
+        assert isinstance(backend, SerialBackend)
+    with open_backend(workers=2) as backend:
+        assert isinstance(backend, ProcessPoolBackend)
+
+
 def test_torques_batches_fly_together_as_each_run_alone(short_path):
     """The batch simulator's results (in process and on Dask) are run_scenario's, job for job,
     with the vehicle setpoint modes' jobs kept in their places."""

@@ -138,13 +138,15 @@ class DaskBackend:
 
 
 @contextmanager
-def open_backend(workers: int = DEFAULT_WORKERS, scheduler=None) -> Iterator[Backend]:
-    """A Dask backend when ``scheduler`` is given, else ``workers`` local processes (1: this one)."""
+def open_backend(workers: int = DEFAULT_WORKERS, scheduler=None, processes_needed: bool = True) -> Iterator[Backend]:
+    """A Dask backend when ``scheduler`` is given, else ``workers`` local processes (1: this one).
+    ``processes_needed=False`` (every job flies in the batch simulator, see :func:`flies_together`)
+    starts no process that would sit idle."""
     if scheduler is not None:
         backend: Backend = DaskBackend(scheduler)
     elif not (isinstance(workers, int) and 1 <= workers <= 256):
         raise InputError(f"--workers {workers!r}: expected 1..256")
-    elif workers == 1:
+    elif workers == 1 or not processes_needed:
         backend = SerialBackend()
     else:
         backend = ProcessPoolBackend(workers)
@@ -161,16 +163,21 @@ def make_jobs(mission, controller: str, setpoint: str, gains: dict | None, scena
 BATCH_CHUNK = 64  # torques-mode jobs a Dask worker flies together
 
 
+def flies_together(controller: str, setpoint: str) -> bool:
+    """Whether the jobs of ``controller`` in ``setpoint`` mode fly in the batch simulator."""
+    from offboard.batch.simulator import BATCH_LAWS
+
+    return setpoint == "torques" and controller in BATCH_LAWS
+
+
 def fly_jobs(backend: Backend, jobs: Sequence[Job], progress: Progress | None = None) -> list[RunResult]:
     """Every job's result, in order. The jobs the batch simulator flies (``torques`` mode, a
     section 4 law) fly together, on the cores of this process (numba's threads) or in chunks of
     :data:`BATCH_CHUNK` on the Dask workers; the others fly one by one over ``backend``."""
-    from offboard.batch.simulator import BATCH_LAWS
-
     together: dict[tuple[int, str], list[int]] = {}
     alone = []
     for i, job in enumerate(jobs):
-        if job.setpoint == "torques" and job.controller in BATCH_LAWS:
+        if flies_together(job.controller, job.setpoint):
             together.setdefault((id(job.mission), job.controller), []).append(i)
         else:
             alone.append(i)
@@ -205,9 +212,7 @@ def fly_jobs(backend: Backend, jobs: Sequence[Job], progress: Progress | None = 
 
 def flown_on(backend: Backend, controller: str, setpoint: str) -> str:
     """Where :func:`fly_jobs` flies the jobs of ``controller`` in ``setpoint`` mode, for a report."""
-    from offboard.batch.simulator import BATCH_LAWS
-
-    if setpoint != "torques" or controller not in BATCH_LAWS:
+    if not flies_together(controller, setpoint):
         return backend.name
     if isinstance(backend, DaskBackend):
         return f"{backend.name}, the batch simulator in chunks of {BATCH_CHUNK}"

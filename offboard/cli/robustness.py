@@ -141,7 +141,7 @@ def run(args) -> int:
     from pathlib import Path
 
     from offboard.batch import open_backend, run_batch, sample_scenarios, summarize
-    from offboard.batch.runner import flown_on
+    from offboard.batch.runner import flies_together, flown_on
     from offboard.batch.scenario import read_scenario_config
     from offboard.errors import InputError
     from offboard.log import json_safe
@@ -154,7 +154,7 @@ def run(args) -> int:
     mission, controller, setpoint = prepare_mission(args)
     scenarios = sample_scenarios(config, args.runs, args.seed)
     started = time.perf_counter()
-    with open_backend(args.workers, args.scheduler) as backend:
+    with open_backend(args.workers, args.scheduler, not flies_together(controller, setpoint)) as backend:
         print(
             f"robustness {mission.name}: {controller}, {setpoint} setpoints, {args.runs} runs "
             f"(seed {args.seed}) on {flown_on(backend, controller, setpoint)}",

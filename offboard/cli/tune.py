@@ -136,7 +136,7 @@ def run(args) -> int:
     from rich.table import Table
 
     from offboard.batch import open_backend, sample_scenarios
-    from offboard.batch.runner import flown_on
+    from offboard.batch.runner import flies_together, flown_on
     from offboard.batch.scenario import read_scenario_config
     from offboard.batch.tune import EFFORT_WEIGHT, GainSpace, Tuner
     from offboard.cli.robustness import prepare_mission
@@ -188,7 +188,7 @@ def run(args) -> int:
         else:
             print(line, flush=True)
 
-    with open_backend(args.workers, args.scheduler) as backend:
+    with open_backend(args.workers, args.scheduler, not flies_together(controller, setpoint)) as backend:
         print(
             f"tune {mission.name}: {controller}, {setpoint} setpoints, {len(space.gains)} gains, "
             f"{args.optimizer}, {1 + args.runs_per_eval} flights per candidate (seed {args.seed}), "
