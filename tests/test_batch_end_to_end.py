@@ -88,6 +88,27 @@ def test_torques_batches_fly_together_as_each_run_alone(short_path):
     assert len({r.rmse for r in together}) == 5
 
 
+def test_a_job_the_batch_cannot_set_up_flies_alone_and_the_rest_together(short_path, monkeypatch):
+    from offboard.batch import run
+
+    mission = load_mission(short_path)
+    scenarios = sample_scenarios(ScenarioConfig(), 3, seed=4)
+    gains = (None, {"x": {"c1": -1.0}}, None)  # a tuner's candidate the law refuses
+    jobs = [Job(mission, "backstepping", "torques", g, scenario) for g, scenario in zip(gains, scenarios, strict=True)]
+    alone = [run_scenario(job) for job in jobs]
+    assert [r.success for r in alone] == [True, False, True] and "invalid gains" in alone[1].reason
+    flown_alone = []
+
+    def counted(job):
+        flown_alone.append(job.scenario.index)
+        return run_scenario(job)
+
+    monkeypatch.setattr(run, "run_scenario", counted)
+    together = run.run_scenarios_together(jobs)
+    assert flown_alone == [scenarios[1].index]
+    assert _comparable(together) == _comparable(alone)
+
+
 class _InterruptedAfter(SerialBackend):
     """In process, until Ctrl-C in the middle of batch ``calls``."""
 

@@ -167,6 +167,11 @@ def test_the_batch_refuses_what_it_does_not_fly(tmp_path):
     hexa = mission.vehicle.model_copy(update={"rotors": mission.vehicle.rotors[:3]})
     with pytest.raises(InputError, match="vehicle 1: 3 rotors, the mission's vehicle has 4"):
         simulate_batch(mission, [BatchVehicle(), BatchVehicle(plant=hexa)])
+    three = [BatchVehicle(), BatchVehicle(plant=hexa), BatchVehicle()]
+    refused = simulate_batch(mission, three, chunk=2, on_refused=lambda i, e: (i, str(e)))
+    assert refused[1] == (1, "vehicle 1: 3 rotors, the mission's vehicle has 4")
+    assert [OUTCOMES[run.outcome] for run in (refused[0], refused[2])] == [OUTCOMES[TOUCHED_DOWN]] * 2
+    assert simulate_batch(mission, [BatchVehicle(plant=hexa)], on_refused=lambda i, e: "refused") == ["refused"]
     with pytest.raises(InputError, match="chunk 0"):
         simulate_batch(mission, [BatchVehicle()], chunk=0)
     assert simulate_batch(mission, []) == []

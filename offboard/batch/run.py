@@ -263,7 +263,8 @@ def run_scenario(job: Job) -> RunResult:
 def run_scenarios_together(jobs: Sequence[Job], progress: Callable[[int, int], None] | None = None) -> list[RunResult]:
     """The ``torques``-mode jobs of one mission and law flown together by the batch simulator
     (:mod:`offboard.batch.simulator`, each vehicle as ``simulate`` flies it), judged as
-    :func:`run_scenario` judges them. A chunk the batch simulator refuses is flown job by job."""
+    :func:`run_scenario` judges them. A job the batch simulator cannot set up is flown alone, as
+    :func:`run_scenario` flies (and refuses) it, while the others fly together."""
     from offboard.batch.simulator import NOT_FINITE, BatchVehicle, simulate_batch
 
     first = jobs[0]
@@ -283,14 +284,14 @@ def run_scenarios_together(jobs: Sequence[Job], progress: Callable[[int, int], N
             )
         )
     started = time.perf_counter()
-    try:
-        runs = simulate_batch(mission, vehicles, progress=progress)
-    except Exception:  # one bad vehicle (gains, plant) fails alone, with its own reason
-        return [run_scenario(job) for job in jobs]
+    runs = simulate_batch(mission, vehicles, progress=progress, on_refused=lambda i, _: run_scenario(jobs[i]))
     wall = (time.perf_counter() - started) / len(jobs)
     rate = float(mission.control_rate_hz)
     out = []
     for job, run in zip(jobs, runs, strict=True):
+        if isinstance(run, RunResult):  # refused by the batch simulator, flown alone
+            out.append(run)
+            continue
         if run.outcome == NOT_FINITE:  # where simulate raises
             out.append(_refused(job.scenario, f"ValueError: {run.diverged}", wall))
             continue

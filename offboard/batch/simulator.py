@@ -163,10 +163,13 @@ def simulate_batch(
     chunk: int = DEFAULT_CHUNK,
     reduce: Callable[[BatchRun], Any] | None = None,
     progress: Callable[[int, int], None] | None = None,
+    on_refused: Callable[[int, Exception], Any] | None = None,
 ) -> list:
     """Fly every vehicle (see the module docstring); returns ``reduce(run)`` of each
     :class:`BatchRun` in order (default: the run). ``chunk`` vehicles fly per compiled call,
-    while the next chunk is set up; ``progress(flown, total)`` after each chunk."""
+    while the next chunk is set up; ``progress(flown, total)`` after each chunk. A vehicle
+    that cannot be set up (its gains, its plant) raises, or with ``on_refused`` takes
+    ``on_refused(index, error)`` as its place in the list while the others fly."""
     from concurrent.futures import Future, ThreadPoolExecutor
 
     from offboard.sim import _substeps
@@ -180,26 +183,37 @@ def simulate_batch(
     control_dt = substeps * physics_dt
     timeline = mission.timeline((0.0, 0.0, 0.0), start_yaw)
     schedule = Schedule.of(timeline, control_dt, physics_dt, substeps, mission.land.crawl_height)
-    out: list = []
+    out: list = [None] * len(vehicles)
+    done = 0
 
-    def collect(flying: Future, group: list[FlownVehicle]) -> None:
-        for run in runs_of(flying.result(), group, schedule):
-            out.append(run if reduce is None else reduce(run))
+    def collect(flying: Future | None, group: list[FlownVehicle], places: list[int], settled: int) -> None:
+        nonlocal done
+        if flying is not None:
+            for place, run in zip(places, runs_of(flying.result(), group, schedule), strict=True):
+                out[place] = run if reduce is None else reduce(run)
+        done += len(places) + settled
         if progress is not None:
-            progress(len(out), len(vehicles))
+            progress(done, len(vehicles))
 
     # The compiled loop lets go of the GIL: the next chunk's vehicles are built meanwhile.
     with ThreadPoolExecutor(1, thread_name_prefix="batch") as flier:
-        flying: tuple[Future, list[FlownVehicle]] | None = None
+        flying: tuple[Future | None, list[FlownVehicle], list[int], int] | None = None
         for first in range(0, len(vehicles), chunk):
-            group = [
-                _flown(mission, controller, vehicle, first + i, timeline, schedule.steps)
-                for i, vehicle in enumerate(vehicles[first : first + chunk])
-            ]
-            stacked = Stacked(group, schedule)
+            group, places = [], []
+            for place in range(first, min(first + chunk, len(vehicles))):
+                try:
+                    group.append(_flown(mission, controller, vehicles[place], place, timeline, schedule.steps))
+                except Exception as error:
+                    if on_refused is None:
+                        raise
+                    out[place] = on_refused(place, error)
+                    continue
+                places.append(place)
+            refused = min(first + chunk, len(vehicles)) - first - len(places)
+            submitted = flier.submit(fly, Stacked(group, schedule), schedule) if group else None
             if flying is not None:
                 collect(*flying)
-            flying = (flier.submit(fly, stacked, schedule), group)
+            flying = (submitted, group, places, refused)
         assert flying is not None
         collect(*flying)
     return out
