@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from offboard.model import thrust as thrust_models
-from offboard.model.jit import njit
+from offboard.model.jit import kernels_loaded, njit
 from offboard.model.params import QuadraticThrust, VehicleParams
 
 AXES = ("thrust", "roll", "pitch", "yaw")
@@ -216,8 +216,14 @@ class Mixer:
         self._effectiveness = np.ascontiguousarray(self.effectiveness)
         self._request = np.zeros(4)
         self.feasible_commands = np.zeros(len(self.spins))
-        # Compile the numba kernels now: the first saturated request would otherwise stall a
-        # control loop (the mock vehicle, the client) for seconds while they JIT-compile.
+        if kernels_loaded():  # a mixer that flies: see warm_up
+            self.warm_up()
+
+    def warm_up(self) -> None:
+        """Compile (or load from numba's cache) the allocation kernels for this mixer's arrays:
+        the first saturated request would otherwise stall a control loop (the mock vehicle, the
+        client) for seconds while they compile. A mixer built once something flies (see
+        ``offboard.model.jit``) has done it; one built to validate a vehicle has not."""
         self.allocate(self.thrust_max * self.rotor_count, (0.0, 0.0, 0.0))
         self.feasible_wrench(self.thrust_max * self.rotor_count, 0.0, 0.0, 0.0)
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from offboard.model.jit import njit
+from offboard.model.jit import load_kernels, njit
 from offboard.model.state import State
 
 # the filter's memory (ConsistentVelocity.memory): the last sample, whether there is one, the
@@ -86,6 +86,7 @@ class ConsistentVelocity:
     def __init__(
         self, time_constant: float = 0.5, max_offset: float = 0.5, max_gap: float = 0.1, max_mismatch: float = 2.0
     ):
+        load_kernels()  # before anything flies: see offboard.model.jit
         self.time_constant = time_constant  # [s] below this the velocity follows the position
         self.max_offset = max_offset  # [m/s] bound on the correction
         self.max_gap = max_gap  # [s] a longer gap between samples restarts the filter

@@ -1,5 +1,5 @@
-"""Which numba kernels a fresh process compiles at their first use, after building what flies
-them: a kernel compiled then stalls the loop that calls it (a cold start's lost link)."""
+"""Which numba kernels a fresh process loads or compiles at their first use, after building what
+flies them: a kernel compiled then stalls the loop that calls it (a cold start's lost link)."""
 
 from __future__ import annotations
 
@@ -7,14 +7,15 @@ import subprocess
 import sys
 
 SCRIPT = """
-from numba.core.registry import CPUDispatcher
+from offboard.model.jit import Kernel
 {setup}
-kernels = {{f"{{m.__name__}}.{{n}}": k for m in ({modules},) for n, k in vars(m).items()
-           if isinstance(k, CPUDispatcher)}}
+kernels = {{f"{{m.__name__}}.{{n}}": k for m in ({modules},) for n, k in vars(m).items() if isinstance(k, Kernel)}}
+def compiled(kernel):
+    return len(kernel.signatures) if kernel.loaded else -1
 {build}
-loaded = {{name: len(kernel.signatures) for name, kernel in kernels.items()}}
+loaded = {{name: compiled(kernel) for name, kernel in kernels.items()}}
 {fly}
-print(sorted(name for name, kernel in kernels.items() if len(kernel.signatures) > loaded[name]) or "none", len(kernels))
+print(sorted(name for name, kernel in kernels.items() if compiled(kernel) > loaded[name]) or "none", len(kernels))
 """
 
 

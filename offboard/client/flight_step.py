@@ -23,6 +23,7 @@ from typing import Protocol
 from offboard.client.landing import TouchdownDetector
 from offboard.control.base import Command
 from offboard.estimate import ConsistentVelocity
+from offboard.model.jit import load_kernels
 from offboard.model.state import State
 from offboard.trajectory.base import ReferencePoint
 
@@ -50,6 +51,7 @@ class FlightStep:
     def __init__(
         self, controller, params, velocity_time_constant: float | None = 0.5, flies_reference: bool = False
     ) -> None:
+        load_kernels()  # before anything flies: see offboard.model.jit
         self.controller = controller
         self.flies_reference = flies_reference
         self.touchdown = TouchdownDetector(params.hover_thrust)

@@ -27,7 +27,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from offboard.model.jit import njit
+from offboard.model.jit import load_kernels, njit
 
 # the detector's memory (TouchdownDetector.memory): when the hold began (NaN: not holding), the
 # vertical speed then, why touchdown was declared (one of the codes below) and the height above
@@ -91,6 +91,7 @@ class TouchdownDetector:
         max_sink: float = 0.1,
         thrust_ratio: float = 0.85,
     ):
+        load_kernels()  # before anything flies: see offboard.model.jit
         self.hover_thrust = hover_thrust
         self.hold_time = hold_time
         self.gap = gap

@@ -25,6 +25,7 @@ from offboard.control.base import Command
 from offboard.control.channels import ROW, Channel, StepClock, TorqueMap
 from offboard.control.estimator import EstimatorGains, make_estimator
 from offboard.control.scheduling import AXES
+from offboard.model.jit import load_kernels
 from offboard.model.params import VehicleParams
 
 if TYPE_CHECKING:
@@ -90,6 +91,7 @@ class CascadeLaw:
         min_thrust_ratio: float = 0.3,
     ):
         """``channel(gains.<axis>)`` builds each axis' channel."""
+        load_kernels()  # before anything flies: see offboard.model.jit
         self.params = params
         self.torque_map = TorqueMap(params.ixx, params.iyy, params.izz)
         self.drag_per_mass = params.linear_drag / params.mass

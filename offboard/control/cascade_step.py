@@ -15,8 +15,9 @@ modules), delete ``__pycache__/cascade_step.*`` (tests/test_cascade_step.py fail
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
-from numba import types
 from numpy.typing import NDArray
 
 from offboard.control.channels import channel_step
@@ -204,21 +205,25 @@ _attitude_target = njit(inline="always")(attitude_target)
 _wrench_request = njit(inline="always")(wrench_request)
 _targets = njit(inline="always")(targets)
 
-_VECTOR = types.float64[::1]
-_MATRIX = types.float64[:, ::1]
-_READONLY_MATRIX = types.Array(types.float64, 2, "C", readonly=True)  # the mixer's effectiveness
-_SIGNATURE = types.void(
-    _VECTOR,
-    _MATRIX,
-    _VECTOR,
-    *(_VECTOR, _VECTOR, _MATRIX, _VECTOR, _VECTOR, _VECTOR, _VECTOR, _VECTOR),
-    *(_MATRIX, _READONLY_MATRIX, _VECTOR, _VECTOR, _VECTOR),
-    _VECTOR,
-    *([types.float64] * 31),
-)
+
+def _signature() -> Any:
+    from numba import types
+
+    vector = types.float64[::1]
+    matrix = types.float64[:, ::1]
+    readonly_matrix = types.Array(types.float64, 2, "C", readonly=True)  # the mixer's effectiveness
+    return types.void(
+        vector,
+        matrix,
+        vector,
+        *(vector, vector, matrix, vector, vector, vector, vector, vector),
+        *(matrix, readonly_matrix, vector, vector, vector),
+        vector,
+        *([types.float64] * 31),
+    )
 
 
-@njit(_SIGNATURE, cache=True, error_model="numpy")
+@njit(_signature, cache=True, error_model="numpy")
 def cascade_step(
     memory: Array,
     gains: Array,

@@ -65,7 +65,7 @@ from pydantic import Field
 
 from offboard.control.gains import Gains
 from offboard.model.dynamics import motor_thrust_step, pack_params
-from offboard.model.jit import njit
+from offboard.model.jit import load_kernels, njit
 from offboard.model.params import VehicleParams
 from offboard.model.thrust import normalized_from_collective, rotor_speed_from_command
 
@@ -251,6 +251,7 @@ class ForceEstimator:
     )
 
     def __init__(self, params: VehicleParams, gains: EstimatorGains | None = None):
+        load_kernels()  # before anything flies: see offboard.model.jit
         self.params = params
         self.gains = gains or EstimatorGains()
         g = self.gains

@@ -148,8 +148,10 @@ class SetpointEncoder:
         self.mixer: Mixer | None = None
         if mode == "actuators":
             from offboard.mixers import mixer_for
+            from offboard.model.jit import load_kernels
 
-            self.mixer = mixer_for(params)  # compiles its kernels now, not in the loop
+            load_kernels()  # the mixer's kernels are compiled now, not in the loop
+            self.mixer = mixer_for(params)
         self.last_motor_commands: tuple[float, ...] = ()
 
     def encode(self, mav, command, time_boot_ms: int):

@@ -62,6 +62,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from offboard.model import frames
+from offboard.model.jit import load_kernels
 from offboard.model.kernels import (
     POS,
     QUAT,
@@ -116,6 +117,7 @@ class Quadrotor:
         *,
         rotor_speeds: Sequence[float] | None = None,
     ):
+        load_kernels()  # before anything flies: see offboard.model.jit
         self.params = params
         self.ground = bool(ground)
         self.rotor_count = len(params.rotors)

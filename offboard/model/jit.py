@@ -1,17 +1,159 @@
-"""numba's ``njit``, typed for the type checker: numba ships no type information, and a compiled
-kernel is called exactly as the plain function it compiles, so the decorator returns that
-function's own type. Arguments are numba's (a signature string, ``cache``, ``error_model``...)."""
+"""numba's ``njit``, loaded when something flies rather than when a module is imported.
+
+A command that only reads a mission (``check``, ``--help``) imports the laws, the model and the
+mixer for their plain functions and validation, and should not pay for numba (its import and
+the loading of every kernel from its cache take about a second). So ``njit`` here returns a
+:class:`Kernel`: the plain function with numba's options, compiled (from numba's cache, with
+``cache=True``) when first needed, which is
+
+* :func:`load_kernels`, called by the constructors of what flies (a law, the plant, the mixer,
+  the flight step, the mock autopilot's controllers): every kernel defined so far is loaded
+  there, before the loop that calls them starts, and any defined later is compiled as its
+  module is imported (a kernel compiled at its first call stalls the loop that calls it);
+* a call of the kernel, or the compilation of a kernel that calls it.
+
+A compiled kernel calls a :class:`Kernel` it names as it calls a numba dispatcher (numba types
+it as its dispatcher). Any other attribute (``signatures``, ``py_func``, ``targetoptions``)
+is the dispatcher's. For the type checker a kernel is the plain function it compiles: it is
+called exactly as that function. A signature may be given as a function that returns it, for
+one built of ``numba.types`` (imported only when the kernel compiles).
+
+Inside :func:`plain_python` (``check`` building a law to judge its gains) every kernel runs
+its own source in CPython and nothing is loaded: the same code, without numba."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any, TypeVar
-
-from numba import njit as _numba_njit
+import functools
+import importlib
+import threading
+import types
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import Any, TypeVar, cast
 
 Function = TypeVar("Function", bound=Callable[..., Any])
 
+_defined: list[Kernel] = []
+_loaded = False  # load_kernels() has run: a kernel defined from now on compiles at once
+_plain = 0  # inside plain_python(): kernels run their source in CPython
+# one thread loads at a time (the embedded mock and the client build theirs side by side); re-entrant:
+# compiling a kernel loads the kernels it calls
+_loading = threading.RLock()
+
+
+class Kernel:
+    """One numba kernel of ``function``, compiled on first need (see the module docstring)."""
+
+    def __init__(self, function: Callable[..., Any], signature: tuple[Any, ...], options: dict[str, Any]) -> None:
+        self.py_func = function
+        self._signature = signature
+        self._options = options
+        self._dispatcher: Any = None
+        functools.update_wrapper(self, function)
+
+    def compiled(self) -> Any:
+        """numba's dispatcher of this kernel (loaded or compiled now, the first time)."""
+        if self._dispatcher is None:
+            with _loading:
+                if self._dispatcher is None:
+                    _teach_numba()
+                    from numba import njit as numba_njit
+
+                    signature = (s() if isinstance(s, types.FunctionType) else s for s in self._signature)
+                    self._dispatcher = numba_njit(*signature, **self._options)(self.py_func)
+        return self._dispatcher
+
+    @property
+    def loaded(self) -> bool:
+        """Whether numba has this kernel (it may still compile more signatures of a lazy one)."""
+        return self._dispatcher is not None
+
+    def __call__(self, *args: Any) -> Any:
+        if _plain and self._dispatcher is None:
+            return self.py_func(*args)
+        return self.compiled()(*args)
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(self.compiled(), name)
+
+    def __reduce__(self) -> tuple[Callable[[str, str], Kernel], tuple[str, str]]:
+        return _kernel_named, (self.py_func.__module__, self.py_func.__qualname__)
+
+    def __repr__(self) -> str:
+        state = "loaded" if self.loaded else "not loaded"
+        return f"<kernel {self.py_func.__module__}.{self.py_func.__qualname__} ({state})>"
+
+
+def _kernel_named(module: str, qualname: str) -> Kernel:
+    found: Any = importlib.import_module(module)
+    for part in qualname.split("."):
+        found = getattr(found, part)
+    if isinstance(found, Kernel):
+        return found
+    # a ``name = njit(...)(function)`` kernel: the module's name is the plain function's
+    return next(k for k in _defined if k.py_func.__module__ == module and k.py_func.__qualname__ == qualname)
+
+
+_taught = False
+
+
+def _teach_numba() -> None:
+    """numba types a :class:`Kernel` a compiled function names as the kernel's dispatcher."""
+    global _taught
+    if _taught:
+        return
+    from numba import typeof
+    from numba.extending import typeof_impl
+
+    type_of = cast(Callable[..., Any], typeof)
+
+    @typeof_impl.register(Kernel)
+    def _typeof_kernel(kernel: Kernel, context: Any) -> Any:
+        return type_of(kernel.compiled(), context)
+
+    _taught = True
+
+
+@contextmanager
+def plain_python() -> Iterator[None]:
+    """Kernels not loaded yet run their own source in CPython while inside, and
+    :func:`load_kernels` waits: for code that builds what flies only to judge its input."""
+    global _plain
+    _plain += 1
+    try:
+        yield
+    finally:
+        _plain -= 1
+
+
+def load_kernels() -> None:
+    """Load every kernel defined so far; from now on a new one compiles where it is defined."""
+    global _loaded
+    if _plain or _loaded:
+        return
+    with _loading:
+        for kernel in _defined:
+            kernel.compiled()
+        _loaded = True
+
+
+def kernels_loaded() -> bool:
+    """Whether :func:`load_kernels` has run in this process (something flies)."""
+    return _loaded
+
 
 def njit(*signature: Any, **options: Any) -> Callable[[Function], Function]:
-    decorator: Callable[[Function], Function] = _numba_njit(*signature, **options)
-    return decorator
+    """numba's ``njit`` with the same arguments (a signature string, ``cache``, ``inline``...),
+    compiled when first needed (see the module docstring)."""
+
+    def decorate(function: Function) -> Function:
+        kernel = Kernel(function, signature, options)
+        with _loading:
+            _defined.append(kernel)
+            if _loaded:
+                kernel.compiled()
+        return cast(Function, kernel)
+
+    return decorate

@@ -9,6 +9,7 @@ from collections import deque
 from offboard import mixers
 from offboard.control import px4_cascade
 from offboard.control.px4_cascade import Airframe
+from offboard.model.jit import load_kernels
 from offboard.model.params import VehicleParams
 from offboard.model.state import State
 from offboard.model.thrust import collective_from_normalized
@@ -30,6 +31,7 @@ class AutopilotBase:
         control_rate_hz: float = 250.0,
         home: tuple[float, float, float] = (0.0, 0.0, 0.0),
     ) -> None:
+        load_kernels()  # before anything flies: see offboard.model.jit
         self.params = params
         self.parameters = parameters or Parameters(parameter_specs(params, control_rate_hz))
         self._p = self.parameters.live_values

@@ -14,6 +14,7 @@ from offboard import mixers
 from offboard.control.px4_cascade.attitude import AttitudeControl
 from offboard.control.px4_cascade.position import PositionControl
 from offboard.control.px4_cascade.rate import RateControl
+from offboard.model.jit import load_kernels
 from offboard.model.params import VehicleParams
 
 if TYPE_CHECKING:
@@ -89,6 +90,7 @@ class Airframe:
     """
 
     def __init__(self, params: VehicleParams, mixer: Mixer | None = None):
+        load_kernels()  # before anything flies: see offboard.model.jit
         self.params = params
         self.mixer = mixer or mixers.mixer_for(params)
         effectiveness = self.mixer.effectiveness * params.rotor_thrust_max  # per unit motor command

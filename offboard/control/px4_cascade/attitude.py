@@ -7,6 +7,7 @@ import math
 from collections.abc import Sequence
 
 from offboard.control.px4_cascade.control_math import FLT_EPSILON, compile_kernel
+from offboard.model.jit import load_kernels
 
 
 @compile_kernel
@@ -118,6 +119,7 @@ class AttitudeControl:
     """PX4's quaternion attitude controller (AttitudeControl) with its setpoint."""
 
     def __init__(self) -> None:
+        load_kernels()  # before anything flies: see offboard.model.jit
         self.proportional_gain = (0.0, 0.0, 0.0)
         self.yaw_weight = 0.0
         self.rate_limit = (0.0, 0.0, 0.0)

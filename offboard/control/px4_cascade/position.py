@@ -14,6 +14,7 @@ from offboard.control.px4_cascade.control_math import (
     constrain_xy,
     limit_tilt,
 )
+from offboard.model.jit import load_kernels
 
 
 @compile_kernel
@@ -166,6 +167,7 @@ class PositionControl:
     """
 
     def __init__(self) -> None:
+        load_kernels()  # before anything flies: see offboard.model.jit
         self.position_gain = (0.95, 1.0)  # MPC_XY_P, MPC_Z_P [1/s]
         self.velocity_p = (1.8, 4.0)  # MPC_XY_VEL_P_ACC, MPC_Z_VEL_P_ACC [1/s]
         self.velocity_i = (0.4, 2.0)  # MPC_XY_VEL_I_ACC, MPC_Z_VEL_I_ACC [1/s^2]

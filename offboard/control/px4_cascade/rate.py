@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+from offboard.model.jit import load_kernels
+
 
 class RateControl:
     """PX4's rate controller (RateControl): normalised torque from the rate error.
@@ -18,6 +20,7 @@ class RateControl:
     I_FACTOR_RATE = math.radians(400.0)
 
     def __init__(self) -> None:
+        load_kernels()  # before anything flies: see offboard.model.jit
         self.gain_p: tuple[float, ...] = (0.0, 0.0, 0.0)
         self.gain_i: tuple[float, ...] = (0.0, 0.0, 0.0)
         self.gain_d: tuple[float, ...] = (0.0, 0.0, 0.0)
