@@ -20,9 +20,11 @@ def run(args) -> int:
 
     mission = load_mission(args.mission)
     from offboard.control import make_controller
+    from offboard.model.jit import plain_python
 
     try:  # the gains are the control engineer's schema: let make_controller judge them, for the mode flown
-        make_controller(mission.controller, mission.vehicle, mission.gains, mission.setpoint)
+        with plain_python():  # nothing flies here: numba is not worth loading
+            make_controller(mission.controller, mission.vehicle, mission.gains, mission.setpoint)
     except InputError as error:
         raise InputError(f"{mission.source}: gains: {error}") from None
     for line in describe(mission):

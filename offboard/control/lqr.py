@@ -10,7 +10,6 @@ equation is solved by :func:`scipy.linalg.solve_continuous_are`; nothing here is
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import ArrayLike
 
 from offboard.errors import InputError
@@ -36,6 +35,8 @@ def lqr(a: ArrayLike, b: ArrayLike, q: ArrayLike, r: ArrayLike) -> tuple[np.ndar
     if np.any(np.linalg.eigvalsh(0.5 * (r + r.T)) <= 0.0):
         raise InputError("LQR: R must be positive definite")
     try:
+        import scipy.linalg  # here: a command that builds no LQR law does not load scipy
+
         p = scipy.linalg.solve_continuous_are(a, b, q, r)
     except (np.linalg.LinAlgError, ValueError) as error:
         raise InputError(f"LQR: the Riccati equation has no stabilising solution ({error})") from None

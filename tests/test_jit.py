@@ -1,0 +1,65 @@
+"""Kernels load when something flies, not when a module is imported (``offboard.model.jit``):
+``check`` and ``--help`` run without numba or scipy, and a kernel behaves the same lazy or loaded.
+Each case runs in a fresh process: a process that has flown keeps its kernels loaded."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+HEAVY = "('numba', 'scipy', 'matplotlib', 'pymavlink')"
+
+
+def _run(script: str) -> str:
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr[-2000:]
+    return run.stdout.strip().splitlines()[-1]
+
+
+def test_check_and_help_load_no_heavy_module():
+    last = _run(
+        f"""
+import contextlib, io, sys
+from offboard.cli import main
+with contextlib.redirect_stdout(io.StringIO()):
+    code = main(["check", "figure8"])
+    with contextlib.suppress(SystemExit):
+        main(["--help"])
+print(code, [m for m in {HEAVY} if m in sys.modules])
+"""
+    )
+    assert last == "0 []"
+
+
+def test_a_kernel_runs_its_source_in_plain_python_and_compiles_when_loaded():
+    last = _run(
+        """
+import sys
+from offboard.model.jit import load_kernels, njit, plain_python
+
+def twice(x):
+    return 2.0 * x
+
+twice_compiled = njit("float64(float64)")(twice)
+
+@njit("float64(float64)")
+def four_times(x):
+    return twice_compiled(twice_compiled(x))  # a compiled kernel calling a lazy one
+
+with plain_python():
+    plain = four_times(1.5)
+    load_kernels()  # waits while inside
+assert plain == 6.0 and not four_times.loaded and "numba" not in sys.modules, plain
+load_kernels()
+assert four_times.loaded and twice_compiled.loaded and len(four_times.signatures) == 1
+assert four_times(1.5) == 6.0
+
+@njit("float64(float64)")
+def later(x):
+    return x + 1.0
+
+assert later.loaded  # defined once something flies: compiled where it is defined
+print(later(1.0), four_times.py_func is four_times.__wrapped__)
+"""
+    )
+    assert last == "2.0 True"
