@@ -8,9 +8,8 @@ z up), ZYX Euler angles ``(roll phi, pitch theta, yaw psi)`` with
 and quaternions ``(w, x, y, z)`` (Hamilton, scalar first) that rotate body vectors into the
 inertial frame, ``v_I = q v_B q*``.
 
-MAVLink (PX4) uses inertial **NED** and body **FRD**; its attitude quaternion rotates FRD body
-vectors into NED. The link and the mock vehicle call the functions here and never flip a sign
-inline.
+MAVLink (PX4) uses inertial **NED** and body **FRD** (its quaternion rotates FRD into NED); the
+link and the mock vehicle call the functions here and never flip a sign inline.
 
 Sign facts worth remembering (checked by the tests):
 
@@ -38,12 +37,10 @@ Quaternion = tuple[float, float, float, float]
 Vector3 = tuple[float, float, float]
 
 _HALF_SQRT2 = math.sqrt(0.5)
-# ENU -> NED as a proper rotation: 180 deg about the axis (1, 1, 0)/sqrt(2) (swap x and y,
-# negate z). Component map: v_NED = P v_ENU with P = [[0,1,0],[1,0,0],[0,0,-1]].
+# ENU -> NED: 180 deg about (1, 1, 0)/sqrt(2), i.e. v_NED = P v_ENU with P = [[0,1,0],[1,0,0],[0,0,-1]]
 _Q_NED_FROM_ENU: Quaternion = (0.0, _HALF_SQRT2, _HALF_SQRT2, 0.0)
 # FRD -> FLU: 180 deg about body x. v_FLU = F v_FRD with F = diag(1, -1, -1).
 _Q_FLU_FROM_FRD: Quaternion = (0.0, 1.0, 0.0, 0.0)
-
 
 _TWO_PI = 2.0 * math.pi
 
