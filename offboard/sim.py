@@ -21,7 +21,8 @@ compiled, ``offboard.batch.stack.fly_simulated``, the same steps); ``setpoint="a
 Every control step is logged (the true state, not the noisy one): ``FlightLog`` rows as in
 ``offboard.log``. ``log.meta`` holds the run's settings, ``wall_time`` [s],
 ``real_time_factor`` (simulated / wall seconds, from the second control step on: the first
-one may include numba's one-time compilation) and ``diverged`` (the run stopped early on a
+one may include numba's one-time compilation; the compiled loop's without its compilation),
+``loop`` (``compiled`` or ``python``) and ``diverged`` (the run stopped early on a
 non-finite command or state, or an error beyond 1 km); ``limits_exceeded`` lists the
 mission limits (``max_position_error``, ``max_tilt``) the flight went beyond, which would have
 made the offboard client abort (the simulator flies on, to show what happens).
@@ -186,7 +187,7 @@ def simulate(
             telemetry_rate_hz,
             sensor_noise,
         )
-    from offboard.batch.stack import compiled_loop_flies, control_steps, fly_simulated, load_flight_kernel
+    from offboard.batch.stack import compiled_loop_flies, control_steps, fly_simulated
     from offboard.mixers import mixer_for
     from offboard.model.dynamics import Quadrotor
 
@@ -207,14 +208,12 @@ def simulate(
     if sensor_noise is not None:
         drawn = np.random.default_rng(seed).standard_normal((steps, 12)) * sensor_noise.stds()
     compiled = FLY_COMPILED and compiled_loop_flies(law, air)
-    if compiled:
-        load_flight_kernel()  # before the clock: a first run after installing compiles it here
     started = time.perf_counter()
     if compiled:
-        log, t, diverged = fly_simulated(
+        log, t, diverged, compiling = fly_simulated(
             law, quad, flight, drawn, air, plant, timeline, physics_dt, substeps, mission.land.crawl_height
         )
-        warm = started
+        warm = started + compiling  # the real-time factor leaves out numba's compilation, as below
     else:
         noise = None if drawn is None else drawn.tolist()  # plain floats in the loop
         log, t, diverged, warm = _python_loop(

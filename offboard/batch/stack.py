@@ -9,6 +9,7 @@ are stacked copies (``offboard.batch.simulator``).
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import chain
@@ -146,8 +147,25 @@ class Stacked:
 
 def fly(stacked: Stacked, schedule: Schedule) -> Stacked:
     """Every vehicle of ``stacked`` through the whole schedule (one compiled call)."""
-    fly_vehicles(  # type: ignore[call-arg]
-        *stacked.law_arrays,  # type: ignore[arg-type]
+    fly_vehicles(*kernel_arguments(stacked, schedule))
+    return stacked
+
+
+def compile_kernel(stacked: Stacked, schedule: Schedule) -> float:
+    """Compile (or load from numba's cache) the compiled loop for these arrays' types, as its
+    first call would; the seconds it took (about 10 the first time after installing, else
+    milliseconds)."""
+    from numba import typeof
+
+    started = time.perf_counter()
+    fly_vehicles.compile(tuple(typeof(argument) for argument in kernel_arguments(stacked, schedule)))  # type: ignore[attr-defined]
+    return time.perf_counter() - started
+
+
+def kernel_arguments(stacked: Stacked, schedule: Schedule) -> tuple:
+    """What :func:`~offboard.batch.flight_kernel.fly_vehicles` takes, in its order."""
+    return (
+        *stacked.law_arrays,
         stacked.max_dt,
         stacked.plant_request,
         stacked.plant_commands,
@@ -177,7 +195,6 @@ def fly(stacked: Stacked, schedule: Schedule) -> Stacked:
         stacked.rows,
         stacked.outcome,
     )
-    return stacked
 
 
 def compiled_loop_flies(law, air) -> bool:
@@ -188,15 +205,11 @@ def compiled_loop_flies(law, air) -> bool:
     return isinstance(law, CascadeLaw) and law.channels.own and (air is None or hasattr(air, "air_velocity"))
 
 
-def load_flight_kernel() -> None:
-    """Load the compiled loop from numba's cache (compile it, the first time after installing)."""
-    import offboard.batch.flight_kernel  # noqa: F401
-
-
 def fly_simulated(law, quad, flight, noise, air, plant, timeline, physics_dt: float, substeps: int, crawl_top: float):
     """``simulate``'s torques-mode loop for one vehicle, compiled (its arrays are these objects'
     own, stepped as the Python loop steps them): ``(log, t, diverged)`` as that loop leaves them,
-    the law's ValueError for a request that is not finite as there."""
+    and the seconds spent compiling it (:func:`compile_kernel`); the law's ValueError for a
+    request that is not finite as there."""
     from offboard.batch.flight_kernel import LEFT_VOLUME, NOT_FINITE
     from offboard.batch.simulator import runs_of
     from offboard.control.scheduling import AXES
@@ -205,7 +218,9 @@ def fly_simulated(law, quad, flight, noise, air, plant, timeline, physics_dt: fl
 
     schedule = Schedule.of(timeline, substeps * physics_dt, physics_dt, substeps, crawl_top)
     vehicle = FlownVehicle(law, quad, flight, noise, air, plant.linear_drag)
-    [run] = runs_of(fly(Stacked([vehicle], schedule), schedule), [vehicle], schedule)
+    stacked = Stacked([vehicle], schedule)
+    compiling = compile_kernel(stacked, schedule)
+    [run] = runs_of(fly(stacked, schedule), [vehicle], schedule)
     if run.outcome == NOT_FINITE:
         law.last_command()  # raises as the law's update does
     flight.touchdown.touched = run.touchdown
@@ -221,4 +236,4 @@ def fly_simulated(law, quad, flight, noise, air, plant, timeline, physics_dt: fl
         columns["force_est_z"] = np.zeros(n)
     log.extend(log.layout.rows_of_columns(columns, n), run.segments)
     t = float(run.trace[-1, 0]) if n else 0.0
-    return log, t, run.diverged if run.outcome == LEFT_VOLUME else ""
+    return log, t, run.diverged if run.outcome == LEFT_VOLUME else "", compiling

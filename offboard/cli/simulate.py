@@ -158,7 +158,9 @@ def run(args) -> int:
     log.write(log_dir)
     summary = log.summary()
     meta = log.meta
-    how = "the compiled loop" if meta.get("loop") == "compiled" else "after the first step's JIT warm-up"
+    how = "after the first step's JIT warm-up"
+    if meta.get("loop") == "compiled":
+        how = "the compiled loop, its compilation left out"
     footer = (
         f"{meta['simulated']:.2f} s simulated in {meta['wall_time']:.2f} s "
         f"({meta['real_time_factor']:.0f}x real time, {how}); log: {log_dir}"
