@@ -277,3 +277,6 @@ def test_telemetry_silence_tells_a_lost_link_from_a_silent_estimator():
     # silence everywhere, the link's last word a little after the last state: still the link
     both = telemetry_silence(0.5, link_silent=0.45, state_silent=0.51, state_behind=0.0)
     assert both.startswith("link lost") and "0.45 s" in both and "0.51 s" in both
+    # the estimator stopped first; only a slow stream (a 2 Hz SYS_STATUS) spoke since
+    slow = telemetry_silence(0.5, link_silent=0.35, state_silent=0.51, state_behind=0.0)
+    assert slow.startswith("telemetry stale"), slow

@@ -33,6 +33,9 @@ def command_name(command: int) -> str:
     return entry.name if entry is not None else str(command)
 
 
+STOPPED_TOGETHER = 0.1  # s: a state stream that fell silent within this of the whole link fell with it
+
+
 def telemetry_silence(
     stale: float, link_silent: float | None, state_silent: float | None, state_behind: float | None
 ) -> str | None:
@@ -48,10 +51,10 @@ def telemetry_silence(
             f"while the vehicle keeps talking"
         )
     if state_silent is not None and state_silent > stale:
-        # a radio that goes silent ends the state stream a little before its other streams (and the
-        # control loop takes the last state after it arrived): a link quiet for most of the window
-        # is the link, not the estimator
-        if link_silent is not None and link_silent > stale / 2:
+        # a radio that goes silent ends the state stream a moment before its other streams (the last
+        # state is taken by the control loop after it arrived): states that stopped with the link are
+        # the link's loss; an estimator that stops leaves the slower streams talking after it
+        if link_silent is not None and state_silent - link_silent < STOPPED_TOGETHER:
             return (
                 f"link lost: nothing heard from the vehicle for {link_silent:.2f} s "
                 f"(no position/attitude sample for {state_silent:.2f} s)"
