@@ -245,7 +245,9 @@ def run(args) -> int:
     if tuned.setpoint != setpoint:
         print(
             f"quad-offboard tune: these gains were tuned in {setpoint} mode, which no mission flies; {out} "
-            f"flies them in {tuned.setpoint} mode: check them there (quad-offboard robustness {out}) first",
+            f"flies them in {tuned.setpoint} mode: check them in each mode you will fly (quad-offboard "
+            f"robustness {out} --setpoint MODE) first: {setpoint} mode has ideal inner loops, and gains "
+            f"tuned there can be too fast for PX4's rate loop",
             file=sys.stderr,
         )
     if args.plot:
