@@ -12,7 +12,7 @@ from test_batch import SHORT_MISSION
 from offboard.batch import ScenarioConfig, open_backend, run_batch, sample_scenarios, summarize
 from offboard.batch.run import Job, run_scenario
 from offboard.batch.runner import SerialBackend, fly_jobs
-from offboard.batch.tune import GainSpace, Tuner
+from offboard.batch.tune import LEADERS, GainSpace, Tuner, confirm
 from offboard.cli import main
 from offboard.missions import load_mission
 
@@ -133,6 +133,7 @@ def test_tune_keeps_the_best_and_its_mission_file_flies_it(short_path, tmp_path)
     assert outcome.evaluations == 7 and not outcome.interrupted
     assert outcome.best.cost <= outcome.start.cost
     assert outcome.best.cost == min(cost for _, cost, _ in outcome.history)
+    assert [e.cost for e in outcome.leaders] == sorted(cost for _, cost, _ in outcome.history)[:LEADERS]
     again = Tuner(SerialBackend(), mission, "backstepping", "attitude", space, scenarios).run(
         generations=2, popsize=3, seed=5
     )
@@ -153,6 +154,23 @@ def test_tune_keeps_the_best_and_its_mission_file_flies_it(short_path, tmp_path)
     )
     assert interrupted.interrupted and interrupted.generations == 1
     assert interrupted.best.cost <= interrupted.start.cost
+
+
+def test_a_search_in_torques_mode_is_confirmed_in_the_mode_flown(short_path):
+    mission = load_mission(short_path)
+    space = GainSpace.for_mission(mission, "backstepping", ["x.*", "roll.*"])
+    scenarios = sample_scenarios(ScenarioConfig(), 2, seed=6)
+    searched = Tuner(SerialBackend(), mission, "backstepping", "torques", space, scenarios).run(
+        generations=2, popsize=4, seed=1
+    )
+    flown = Tuner(SerialBackend(), mission, "backstepping", "attitude", space, scenarios)
+    start, best = confirm(flown, searched)
+    candidates = [searched.start.gains, *(e.gains for e in searched.leaders if e is not searched.start)]
+    costs = [e.cost for e in flown.evaluate(candidates)]
+    assert len(candidates) in (LEADERS, LEADERS + 1)  # the start among the leaders, or besides them
+    assert start.cost == costs[0] and start.runs[0].scenario == scenarios[0]
+    assert best.cost == min(costs) and best.gains == candidates[costs.index(min(costs))]
+    assert best.cost <= start.cost  # never worse than the start in the mode flown
 
 
 def _robustness(short_path, *extra):
@@ -225,6 +243,12 @@ def test_tune_cli_writes_a_mission_that_loads(short_path, tmp_path, capsys):
     assert f"tuned in torques mode, which no mission flies; {out} flies them in attitude mode" in (
         capsys.readouterr().err
     )
+    # searched in torques mode, confirmed in the mission's: no warning, and the file says how
+    assert main([*argv, "--search-in", "torques", "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "searched in torques mode" in captured.out and "confirmed in attitude mode" in captured.out
+    assert "tuned in" not in captured.err
+    assert "--search-in torques" in out.read_text().splitlines()[0] and load_mission(out).setpoint == "attitude"
 
 
 def test_tune_refuses_a_px4_check_it_cannot_fly_before_the_search(short_path, tmp_path, capsys, monkeypatch):

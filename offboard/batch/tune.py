@@ -28,6 +28,11 @@ for no gain in tracking (figure8 on px4_sih: 3e-4 of a cost of 0.14); ``effort_w
 (``tune --effort-weight``) gives it more say.
 The best gain set ever evaluated is kept (the starting gains are evaluated first), so the
 result is never worse than the start on this cost.
+
+**Searching in one mode, flying in another.** The batch simulator makes candidates in
+``torques`` mode (ideal inner loops) cheap, but no mission flies that mode. :func:`confirm`
+flies the start and the search's :data:`LEADERS` best candidates again in the mode that will be
+flown, on the same scenarios, and keeps the best there: never worse than the start in that mode.
 """
 
 from __future__ import annotations
@@ -49,6 +54,7 @@ SPAN = 10.0  # each gain searched within a factor of SPAN of its start
 SIGMA0 = 0.1  # CMA's initial step, in units of log(SPAN): a factor 1.26 per standard deviation
 EFFORT_WEIGHT = 2e-4  # [m per 1/s of motor command slew]
 STRICT_MARGIN = 1e-6  # relative margin inside a gt / lt bound
+LEADERS = 4  # the search's best candidates flown again by confirm()
 
 
 def _excluded(name: str) -> bool:
@@ -229,6 +235,15 @@ class Outcome:
     interrupted: bool
     wall_time: float
     history: list[tuple[int, float, float]] = field(default_factory=list)  # (evaluation, cost, best)
+    leaders: list[Evaluation] = field(default_factory=list)  # the LEADERS cheapest, cheapest first
+
+    def consider(self, evaluation: Evaluation) -> None:
+        """Count ``evaluation`` in: the best so far, the leaders and the history."""
+        self.evaluations += 1
+        if evaluation.cost < self.best.cost:
+            self.best = evaluation
+        self.leaders = sorted([*self.leaders, evaluation], key=lambda e: e.cost)[:LEADERS]
+        self.history.append((self.evaluations, evaluation.cost, self.best.cost))
 
 
 class Tuner:
@@ -279,7 +294,7 @@ class Tuner:
         the best so far."""
         started = time.perf_counter()
         start = self.evaluate([self.space.decode(np.zeros(len(self.space.gains)))], progress)[0]
-        outcome = Outcome(start, start, 1, 0, False, 0.0, [(1, start.cost, start.cost)])
+        outcome = Outcome(start, start, 1, 0, False, 0.0, [(1, start.cost, start.cost)], [start])
         search = _make_search(optimizer, self.space, seed, popsize)
         last = time.perf_counter() - started
         try:
@@ -292,10 +307,7 @@ class Tuner:
                 evaluations = self.evaluate([self.space.decode(z) for z in points], progress)
                 search.tell(points, [e.cost for e in evaluations])
                 for e in evaluations:
-                    outcome.evaluations += 1
-                    if e.cost < outcome.best.cost:
-                        outcome.best = e
-                    outcome.history.append((outcome.evaluations, e.cost, outcome.best.cost))
+                    outcome.consider(e)
                 outcome.generations += 1
                 last = time.perf_counter() - tick
                 if report is not None:
@@ -304,6 +316,15 @@ class Tuner:
             outcome.interrupted = True
         outcome.wall_time = time.perf_counter() - started
         return outcome
+
+
+def confirm(flown: Tuner, outcome: Outcome, progress: Callable | None = None) -> tuple[Evaluation, Evaluation]:
+    """``(start, best)`` in ``flown``'s mode: the search's start and leaders (``outcome``, found
+    in another mode) flown again by ``flown`` on its scenarios; the best there is the cheapest of
+    them, the start included."""
+    others = [e.gains for e in outcome.leaders if e is not outcome.start]
+    start, *candidates = flown.evaluate([outcome.start.gains, *others], progress)
+    return start, min([start, *candidates], key=lambda e: e.cost)
 
 
 def _make_search(optimizer: str, space: GainSpace, seed: int, popsize: int | None):

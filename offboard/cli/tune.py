@@ -28,12 +28,20 @@ import sys
 
 def register(subparsers) -> None:
     from offboard.cli.robustness import add_batch_arguments
+    from offboard.setpoint_modes import SIMULATED_SETPOINTS
 
     parser = subparsers.add_parser("tune", help="tune a law's gains for a mission (CMA-ES, Monte-Carlo cost)")
     add_batch_arguments(parser)
     parser.add_argument("--budget", type=float, default=300.0, metavar="SECONDS", help="wall time (default 300)")
     parser.add_argument(
         "--runs-per-eval", type=int, default=4, metavar="K", help="Monte-Carlo runs per candidate (default 4)"
+    )
+    parser.add_argument(
+        "--search-in",
+        choices=SIMULATED_SETPOINTS,
+        metavar="MODE",
+        help="search in this setpoint mode (torques: the batch simulator, fast), then fly the start and the "
+        "search's best candidates again in the mode flown and keep the best there",
     )
     parser.add_argument("--optimizer", choices=("cma", "pso"), default="cma", help="CMA-ES (default) or PSO")
     parser.add_argument("--generations", type=int, metavar="G", help="stop after G generations (exact repeats)")
@@ -138,7 +146,7 @@ def run(args) -> int:
     from offboard.batch import open_backend, sample_scenarios
     from offboard.batch.runner import flies_together, flown_on
     from offboard.batch.scenario import read_scenario_config
-    from offboard.batch.tune import EFFORT_WEIGHT, GainSpace, Tuner
+    from offboard.batch.tune import EFFORT_WEIGHT, GainSpace, Tuner, confirm
     from offboard.cli.robustness import prepare_mission
     from offboard.errors import InputError
 
@@ -188,14 +196,16 @@ def run(args) -> int:
         else:
             print(line, flush=True)
 
-    with open_backend(args.workers, args.scheduler, not flies_together(controller, setpoint)) as backend:
+    searched = args.search_in or setpoint
+    batch_only = flies_together(controller, searched) and flies_together(controller, setpoint)
+    with open_backend(args.workers, args.scheduler, not batch_only) as backend:
         print(
-            f"tune {mission.name}: {controller}, {setpoint} setpoints, {len(space.gains)} gains, "
+            f"tune {mission.name}: {controller}, {searched} setpoints, {len(space.gains)} gains, "
             f"{args.optimizer}, {1 + args.runs_per_eval} flights per candidate (seed {args.seed}), "
-            f"budget {args.budget:g} s on {flown_on(backend, controller, setpoint)}",
+            f"budget {args.budget:g} s on {flown_on(backend, controller, searched)}",
             flush=True,
         )
-        tuner = Tuner(backend, mission, controller, setpoint, space, scenarios, effort_weight=effort_weight)
+        tuner = Tuner(backend, mission, controller, searched, space, scenarios, effort_weight=effort_weight)
         options = {
             "budget": args.budget,
             "seed": args.seed,
@@ -222,17 +232,36 @@ def run(args) -> int:
                 outcome = tuner.run(report=report, progress=progress, **options)
         else:
             outcome = tuner.run(report=report, **options)
-    best, start = outcome.best, outcome.start
+        best, start = outcome.best, outcome.start
+        tuned_in = searched
+        searched_line = ""
+        if searched != setpoint and not outcome.interrupted:
+            searched_line = (
+                f"searched in {searched} mode: cost {start.cost:.4f} -> {best.cost:.4f}; confirmed in {setpoint} mode "
+                f"(the start and the {sum(e is not outcome.start for e in outcome.leaders)} best candidates "
+                f"flown again)"
+            )
+            print(f"{searched_line} ...", flush=True)
+            flown = Tuner(backend, mission, controller, setpoint, space, scenarios, effort_weight=effort_weight)
+            try:
+                start, best = confirm(flown, outcome)
+                tuned_in = setpoint
+            except KeyboardInterrupt:
+                outcome.interrupted = True
+                searched_line = ""
     header = (
         f"quad-offboard tune {mission.name} --controller {controller} --setpoint {setpoint} --seed {args.seed} "
-        f"--runs-per-eval {args.runs_per_eval} --optimizer {args.optimizer}\n"
-        f"cost {start.cost:.4f} -> {best.cost:.4f} after {outcome.evaluations} evaluations, "
+        f"--runs-per-eval {args.runs_per_eval} --optimizer {args.optimizer}"
+        + (f" --search-in {searched}" if searched != setpoint else "")
+        + "\n"
+        + (f"{searched_line}\n" if searched_line else "")
+        + f"cost {start.cost:.4f} -> {best.cost:.4f} after {outcome.evaluations} evaluations, "
         f"{outcome.generations} generations, {outcome.wall_time:.0f} s ({time.strftime('%Y-%m-%d')})"
     )
     tuned = write_tuned_mission(
         out, tuned_mission_mapping(mission, controller, setpoint, best.gains, args.vehicle), header
     )
-    table = Table(title=f"{mission.name} / {controller} / {setpoint}: {len(space.gains)} gains")
+    table = Table(title=f"{mission.name} / {controller} / {tuned_in}: {len(space.gains)} gains")
     for column in ("gains", "cost", "nominal RMSE cm", "Monte-Carlo RMSE cm", "failed", "mean effort 1/s"):
         table.add_column(column, justify="left" if column == "gains" else "right")
     table.add_row(*_row("start", start))
@@ -242,18 +271,18 @@ def run(args) -> int:
         f"{outcome.evaluations} evaluations, {outcome.generations} generations in {outcome.wall_time:.0f} s; "
         f"wrote {out} (mission {tuned.name}, {tuned.controller}, {tuned.setpoint})"
     )
-    if tuned.setpoint != setpoint:
+    if tuned.setpoint != tuned_in:
         print(
-            f"quad-offboard tune: these gains were tuned in {setpoint} mode, which no mission flies; {out} "
+            f"quad-offboard tune: these gains were tuned in {tuned_in} mode, which no mission flies; {out} "
             f"flies them in {tuned.setpoint} mode: check them in each mode you will fly (quad-offboard "
-            f"robustness {out} --setpoint MODE) first: {setpoint} mode has ideal inner loops, and gains "
-            f"tuned there can be too fast for PX4's rate loop",
+            f"robustness {out} --setpoint MODE) first: {tuned_in} mode has ideal inner loops, and gains "
+            f"tuned there can be too fast for PX4's rate loop (--search-in {tuned_in} confirms them in the mode flown)",
             file=sys.stderr,
         )
     if args.plot:
         from offboard.batch.plots import plot_tuning
 
-        print(f"plot: {plot_tuning(outcome.history, args.plot, f'{mission.name} / {controller} / {setpoint}')}")
+        print(f"plot: {plot_tuning(outcome.history, args.plot, f'{mission.name} / {controller} / {searched}')}")
     if outcome.interrupted:
         print("quad-offboard tune: interrupted; the best gains so far are written", file=sys.stderr)
         return 130
