@@ -1,16 +1,19 @@
 """``quad-offboard tune MISSION``: search a law's gains for a mission, on a Monte-Carlo cost.
 
     quad-offboard tune figure8 --controller backstepping [--setpoint MODE] [--budget 300] [--runs-per-eval 4]
-                       [--seed 0] [--optimizer cma|pso] [--out FILE] [--workers W | --scheduler ADDRESS]
-                       [--generations G] [--popsize P] [--gains 'x.*,y.*'] [--config YAML] [--plot FILE]
+                       [--search-in MODE] [--seed 0] [--optimizer cma|pso] [--out FILE]
+                       [--workers W | --scheduler ADDRESS] [--generations G] [--popsize P]
+                       [--gains 'x.*,y.*'] [--config YAML] [--plot FILE]
                        [--vehicle PRESET|FILE] [--effort-weight W] [--px4-check N [--px4-speed F] [--px4-instance I]]
 
 The search and its cost are ``offboard.batch.tune``'s. Writes ``--out`` (default
 ``tuned-<mission>-<law>.yaml``): the mission with ``controller``, ``setpoint`` and the tuned
 ``gains`` (a mission file that ``simulate``, ``fly`` and ``robustness`` load; its ``gains:``
 section can be pasted into another mission of the same law, vehicle and setpoint mode).
-Prints a before/after table. Ctrl-C stops the search and still writes the best gains so far
-(exit 130). The same seed and the same number of generations (``--generations``) give the
+Prints a before/after table. ``--search-in MODE`` searches in another mode (``torques``: the
+batch simulator) and confirms the best candidates in the mode flown
+(``offboard.batch.tune.confirm``). Ctrl-C stops the search and still writes the best gains so
+far (exit 130). The same seed and the same number of generations (``--generations``) give the
 same gains; a ``--budget`` in seconds may stop after a different number of generations.
 
 ``--px4-check N`` then flies N flights each with the start and the tuned gains on PX4 SITL
