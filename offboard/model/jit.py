@@ -6,8 +6,9 @@ the loading of every kernel from its cache take about a second). So ``njit`` her
 :class:`Kernel`: the plain function with numba's options, compiled (from numba's cache, with
 ``cache=True``) when first needed, which is
 
-* :func:`load_kernels`, called by the constructors of what flies (a law, the plant, the mixer,
-  the flight step, the mock autopilot's controllers): every kernel defined so far is loaded
+* :func:`load_kernels`, called by the constructors of what flies (a law, the plant, the flight
+  step, the mock autopilot and PX4's controllers, an actuator-setpoint encoder; a mixer built
+  after it warms its own kernels): every kernel defined so far is loaded
   there, before the loop that calls them starts, and any defined later is compiled as its
   module is imported (a kernel compiled at its first call stalls the loop that calls it);
 * a call of the kernel, or the compilation of a kernel that calls it.
