@@ -278,8 +278,8 @@ def run(args) -> int:
         print(
             f"quad-offboard tune: these gains were tuned in {tuned_in} mode, which no mission flies; {out} "
             f"flies them in {tuned.setpoint} mode: check them in each mode you will fly (quad-offboard "
-            f"robustness {out} --setpoint MODE) first: {tuned_in} mode has ideal inner loops, and gains "
-            f"tuned there can be too fast for PX4's rate loop (--search-in {tuned_in} confirms them in the mode flown)",
+            f"robustness {out} --setpoint MODE) first: {tuned_in} mode has ideal inner loops, which no "
+            f"vehicle has (--search-in {tuned_in} confirms them in the mode flown)",
             file=sys.stderr,
         )
     if args.plot:
