@@ -59,6 +59,11 @@ def later(x):
     return x + 1.0
 
 assert later.loaded  # defined once something flies: compiled where it is defined
+import pickle
+from offboard.control import cascade_step
+from offboard.model import frames
+for kernel in (cascade_step.cascade_step, frames.wrap_angle_compiled):  # decorated, and njit(...)(function)
+    assert pickle.loads(pickle.dumps(kernel)) is kernel
 print(later(1.0), four_times.py_func is four_times.__wrapped__)
 """
     )
