@@ -1,7 +1,13 @@
 """Test tiers. ``pytest -m "not slow"`` is the unit tier, seconds on two cores: the pure core
 and the in-process protocol tests. ``slow`` are the end-to-end flights, through processes,
 sockets, ptys, a broker or PX4, and the in-process flights and property runs that take a second or
-more (marked one by one); the README's command runs both."""
+more (marked one by one); the README's command runs both.
+
+The README runs four pytest-xdist workers on two cores: most of the suite's wall time is flights
+waiting on real time (the CPU is about a third busy at two workers). PX4 SITL is the exception, a
+simulator busy in lockstep, so its tests are split into two ``xdist_group`` groups that
+``--dist loadgroup`` keeps on one worker each: at most two PX4 instances run at once, as at two
+workers."""
 
 from __future__ import annotations
 
@@ -29,7 +35,14 @@ END_TO_END_MODULES = frozenset(
 )
 
 
+PX4_GROUPS = 2  # PX4 instances running at once under --dist loadgroup
+
+
 def pytest_collection_modifyitems(config, items):
+    px4_tests = 0
     for item in items:
         if item.module.__name__.rpartition(".")[2] in END_TO_END_MODULES:
             item.add_marker(pytest.mark.slow)
+        if item.get_closest_marker("px4_sitl") is not None:
+            item.add_marker(pytest.mark.xdist_group(f"px4_sitl_{px4_tests % PX4_GROUPS}"))
+            px4_tests += 1
