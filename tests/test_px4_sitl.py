@@ -50,14 +50,22 @@ pytestmark = [
 ]
 
 
-def _first_instance(worker_id: str) -> int:
-    """Three PX4 instance numbers per pytest-xdist worker."""
-    return 0 if worker_id == "master" else 3 * int(worker_id.removeprefix("gw"))
+PX4_INSTANCES = 10  # PX4 sends its offboard link to 14540+N for N up to 9 only (14549 above)
+
+
+def _instances(worker_id: str) -> range:
+    """This pytest-xdist worker's share of PX4 instances 0-9 (the first free one is flown)."""
+    if worker_id == "master":
+        return range(PX4_INSTANCES)
+    share = max(1, PX4_INSTANCES // int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))
+    first = share * int(worker_id.removeprefix("gw"))
+    return range(first, first + share)
 
 
 @pytest.fixture
 def px4(worker_id):
-    instance = sitl.start_free(first_instance=_first_instance(worker_id), attempts=3, speed=SPEED, niceness=NICENESS)
+    instances = _instances(worker_id)
+    instance = sitl.start_free(first_instance=instances.start, attempts=len(instances), speed=SPEED, niceness=NICENESS)
     try:
         yield instance
     finally:
@@ -340,7 +348,7 @@ def test_tune_checks_its_gains_on_px4_side_by_side(worker_id, tmp_path):
     out = tmp_path / "tuned.yaml"
     argv = ["tune", str(mission), "--workers", "1", "--generations", "1", "--popsize", "2", "--runs-per-eval", "0"]
     argv += ["--gains", "x.*", "--out", str(out), "--px4-check", "1", "--px4-speed", f"{SPEED:g}"]
-    argv += ["--px4-instance", str(_first_instance(worker_id))]
+    argv += ["--px4-instance", str(_instances(worker_id).start)]
     run = subprocess.run(CLI + argv, capture_output=True, text=True, timeout=280)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     assert "PX4 start 1: done" in run.stdout and "PX4 tuned 1: done" in run.stdout
