@@ -4,7 +4,7 @@ sockets, ptys, a broker or PX4, and the in-process flights and property runs tha
 more (marked one by one); the README's command runs both.
 
 The README runs four pytest-xdist workers on two cores: most of the suite's wall time is flights
-waiting on real time (the CPU is about a third busy at two workers). PX4 SITL is the exception, a
+waiting on real time (at two workers the two cores were 28 % busy). PX4 SITL is the exception, a
 simulator busy in lockstep, so its tests are split into two ``xdist_group`` groups that
 ``--dist loadgroup`` keeps on one worker each: at most two PX4 instances run at once, as at two
 workers."""
