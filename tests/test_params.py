@@ -85,6 +85,19 @@ def test_negative_field_is_named(tmp_path, field, value):
     assert field in message and str(value) in message
 
 
+@pytest.mark.parametrize(
+    "field, bound",
+    [("mass", "0.005"), ("ixx", "0.0000001"), ("izz", "0.0000001"), ("gravity", "0.1")],
+)
+@pytest.mark.parametrize("value", [5e-324, 1e-300])
+def test_a_vanishing_mass_inertia_or_gravity_is_refused_by_its_bound(tmp_path, field, bound, value):
+    # a denormal g made the law's hover request nan, a traceback where the field's name was owed
+    data = _x500_data()
+    data[field] = value
+    message = _refused(_write(tmp_path, data))
+    assert field in message and bound in message and str(value) in message
+
+
 def test_negative_nested_field_is_named(tmp_path):
     data = _x500_data()
     data["thrust"]["thrust_coefficient"] = -8.5e-6

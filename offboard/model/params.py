@@ -47,9 +47,14 @@ RotorOffset = Annotated[float, _number(ge=-MAX_ROTOR_OFFSET, le=MAX_ROTOR_OFFSET
 RotorSpeed = Annotated[float, _number(gt=0, le=MAX_ROTOR_SPEED)]
 RotorSpeedOrZero = Annotated[float, _number(ge=0, le=MAX_ROTOR_SPEED)]
 RotorThrust = Annotated[float, _number(gt=0, le=MAX_ROTOR_THRUST)]
-Mass = Annotated[float, _number(gt=0, le=1000.0)]
-Gravity = Annotated[float, _number(gt=0, le=100.0)]
-Inertia = Annotated[float, _number(gt=0, le=1000.0)]
+# The lower bounds keep the hover wrench (m g) and the laws' divisions by mass and inertia away
+# from denormals, where they come out inf or nan: 5e-324 is greater than 0.
+MIN_MASS = 0.005  # [kg], a quarter of the 20 g toy
+MIN_INERTIA = 1.0e-7  # [kg m^2], that toy's mass with its rotors 5 mm out
+MIN_GRAVITY = 0.1  # [m/s^2], below any moon a multirotor has been flown on (Ceres 0.28)
+Mass = Annotated[float, _number(ge=MIN_MASS, le=1000.0)]
+Gravity = Annotated[float, _number(ge=MIN_GRAVITY, le=100.0)]
+Inertia = Annotated[float, _number(ge=MIN_INERTIA, le=1000.0)]
 RotorInertia = Annotated[float, _number(ge=0, le=1.0)]
 Unit = Annotated[float, _number(gt=0, le=1.0)]  # thrust and moment coefficients
 MotorTimeConstant = Annotated[
