@@ -91,7 +91,7 @@ def test_negative_field_is_named(tmp_path, field, value):
 )
 @pytest.mark.parametrize("value", [5e-324, 1e-300])
 def test_a_vanishing_mass_inertia_or_gravity_is_refused_by_its_bound(tmp_path, field, bound, value):
-    # a denormal g made the law's hover request nan, a traceback where the field's name was owed
+    # at a denormal g the law's hover request is nan: the field is refused before a law is built
     data = _x500_data()
     data[field] = value
     message = _refused(_write(tmp_path, data))
