@@ -41,6 +41,7 @@ from offboard.control import CONTROLLER_NAMES  # the registry of control laws (r
 from offboard.faults import FaultSpec
 from offboard.input_file import join_key_path, quote
 from offboard.model.params import NAME_PATTERN
+from offboard.model.stepping import MAX_CONTROL_RATE_HZ, MIN_CONTROL_RATE_HZ
 from offboard.model.wind import WindSpec
 
 SETPOINT_MODES = ("attitude", "rates", "actuators")
@@ -266,7 +267,7 @@ class MissionSpec(_Strict):
     controller: ControllerName = "backstepping"
     gains: dict[str, Any] = Field(default_factory=dict)
     setpoint: Literal["attitude", "rates", "actuators"] = "attitude"
-    control_rate_hz: Annotated[float, _number(ge=10.0, le=1000.0)] = 250.0
+    control_rate_hz: Annotated[float, _number(ge=MIN_CONTROL_RATE_HZ, le=MAX_CONTROL_RATE_HZ)] = 250.0
     takeoff_altitude: Annotated[float, _number(ge=0.1, le=MAX_COORDINATE)] = Field(
         2.0, description="[m] above the start point"
     )

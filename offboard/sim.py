@@ -44,6 +44,7 @@ from offboard.log import FlightLog
 from offboard.missions.schema import SETPOINT_MODES as MISSION_SETPOINTS
 from offboard.model.frames import tilt_angles
 from offboard.model.state import State
+from offboard.model.stepping import substeps_per_control_step
 from offboard.model.wind import Wind
 from offboard.setpoint_modes import SIMULATED_SETPOINTS
 
@@ -82,19 +83,6 @@ def wind_model(mission, wind, seed: int) -> WindModel | None:
         return wind
     east, north, up = wind
     return Wind(velocity=(float(east), float(north), float(up)))
-
-
-def _substeps(physics_dt: float, control_rate_hz: float) -> int:
-    if not physics_dt > 0 or not control_rate_hz > 0:
-        raise InputError(f"physics_dt ({physics_dt}) and control_rate_hz ({control_rate_hz}) must be positive")
-    ratio = 1.0 / (control_rate_hz * physics_dt)
-    n = round(ratio)
-    if n < 1 or abs(ratio - n) > 1e-6 * ratio:
-        raise InputError(
-            f"control rate {control_rate_hz:g} Hz is not a whole divisor of the physics rate "
-            f"{1 / physics_dt:g} Hz (e.g. 250 or 500 Hz at 1 kHz physics)"
-        )
-    return n
 
 
 # The laws bound their tilt this far below the mission's abort limit (``limits.max_tilt``), so
@@ -192,7 +180,7 @@ def simulate(
     from offboard.model.dynamics import Quadrotor
 
     rate = float(control_rate_hz or mission.control_rate_hz)
-    substeps = _substeps(physics_dt, rate)
+    substeps = substeps_per_control_step(physics_dt, rate)
     control_dt = substeps * physics_dt
     law = mission_law(mission, controller)
     nominal = mission.vehicle

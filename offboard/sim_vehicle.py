@@ -73,6 +73,7 @@ def fly_vehicle(
     """Fly ``mission`` with setpoint ``mode`` through the mock vehicle's autopilot (see the
     module docstring); arguments as ``offboard.sim.simulate``."""
     from offboard.link.setpoints import AttitudeLoop, NonFiniteCommand, SetpointEncoder
+    from offboard.model.stepping import check_rates
     from offboard.sim import finish_run, mission_law
     from offboard.vehicle.autopilot import NavState
     from offboard.vehicle.setpoint_decoding import InvalidSetpoint
@@ -81,6 +82,7 @@ def fly_vehicle(
     if not (math.isfinite(latency) and 0.0 <= latency <= 1.0):
         raise InputError(f"latency {latency!r}: expected 0..1 s")
     rate = float(control_rate_hz or mission.control_rate_hz)
+    check_rates(physics_dt, rate)  # out of range, the vehicle's own arithmetic overflows before it checks
     law = mission_law(mission, controller)
     nominal = mission.vehicle
     plant = plant_params or nominal

@@ -1,6 +1,7 @@
 """The in-process closed loop: hover holds, every control step is logged, plant mismatch, wind, noise."""
 
 import math
+import re
 
 import pytest
 
@@ -57,6 +58,22 @@ def test_limits_exceeded_are_reported():
 def test_control_rate_must_divide_the_physics_rate():
     with pytest.raises(InputError, match="whole divisor"):
         simulate(_short_hover(), control_rate_hz=300.0)
+
+
+@pytest.mark.parametrize("setpoint", ["torques", "attitude"])
+@pytest.mark.parametrize(
+    "options, message",
+    [
+        ({"control_rate_hz": 5e-324}, "control rate 4.94066e-324 Hz: expected 10 to 1000 Hz"),
+        ({"control_rate_hz": math.nan}, "control rate nan Hz"),
+        ({"control_rate_hz": 5000.0}, "control rate 5000 Hz"),
+        ({"physics_dt": 5e-324}, "physics step 4.94066e-324 s: expected 1e-05 to 0.1 s"),
+        ({"physics_dt": 1.0}, "physics step 1 s"),
+    ],
+)
+def test_a_rate_or_step_out_of_range_is_refused_by_name(setpoint, options, message):
+    with pytest.raises(InputError, match=re.escape(message)):
+        simulate(_short_hover(), setpoint=setpoint, **options)
 
 
 def test_rate_and_controller_by_name():

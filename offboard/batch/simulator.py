@@ -172,14 +172,14 @@ def simulate_batch(
     ``on_refused(index, error)`` as its place in the list while the others fly."""
     from concurrent.futures import Future, ThreadPoolExecutor
 
-    from offboard.sim import _substeps
+    from offboard.model.stepping import substeps_per_control_step
 
     if not vehicles:
         return []
     if not (isinstance(chunk, int) and chunk >= 1):
         raise InputError(f"chunk {chunk!r}: expected a whole number >= 1")
     rate = float(control_rate_hz or mission.control_rate_hz)
-    substeps = _substeps(physics_dt, rate)
+    substeps = substeps_per_control_step(physics_dt, rate)
     control_dt = substeps * physics_dt
     timeline = mission.timeline((0.0, 0.0, 0.0), start_yaw)
     schedule = Schedule.of(timeline, control_dt, physics_dt, substeps, mission.land.crawl_height)

@@ -34,8 +34,12 @@ def register(subparsers) -> None:
     parser.add_argument("--vehicle", metavar="PRESET|FILE", help="vehicle preset or YAML file (default: the mission's)")
     parser.add_argument("--log-dir", metavar="DIR", help="log directory (default: logs/<mission>-<timestamp>)")
     parser.add_argument("--plot", action="store_true", help="also write PNG plots into the log directory")
-    parser.add_argument("--rate", type=float, metavar="HZ", help="control rate (default: the mission's, 250 Hz)")
-    parser.add_argument("--physics-dt", type=float, default=1e-3, metavar="S", help="RK4 step (default 0.001 s)")
+    parser.add_argument(
+        "--rate", type=float, metavar="HZ", help="control rate, 10 to 1000 Hz (default: the mission's, 250 Hz)"
+    )
+    parser.add_argument(
+        "--physics-dt", type=float, default=1e-3, metavar="S", help="RK4 step, 1e-5 to 0.1 s (default 0.001 s)"
+    )
     parser.add_argument(
         "--wind",
         metavar="VE,VN,VU",

@@ -21,11 +21,13 @@ tilt and heading biases (``EstimatorModel.believed_attitude``), as PX4's flies E
 
 from __future__ import annotations
 
-from offboard.errors import InputError
+import math
+
 from offboard.faults import FaultModel, degraded_commands
 from offboard.model.dynamics import Quadrotor
 from offboard.model.params import VehicleParams
 from offboard.model.state import State
+from offboard.model.stepping import substeps_per_control_step
 from offboard.vehicle.autopilot import Autopilot
 from offboard.vehicle.parameters import Parameters
 from offboard.vehicle.setpoints import Setpoint
@@ -49,17 +51,12 @@ class SimulatedVehicle:
         wind=None,
         estimator=None,
     ) -> None:
-        substeps = physics_rate_hz / control_rate_hz
-        if control_rate_hz <= 0 or physics_rate_hz <= 0 or abs(substeps - round(substeps)) > 1e-9 or substeps < 1:
-            raise InputError(
-                f"physics rate {physics_rate_hz:g} Hz must be a whole multiple of the control rate "
-                f"{control_rate_hz:g} Hz"
-            )
+        physics_dt = 1.0 / physics_rate_hz if physics_rate_hz > 0 else math.inf
+        self.substeps = substeps_per_control_step(physics_dt, control_rate_hz)
         self.params = params
         self.control_rate_hz = float(control_rate_hz)
         self.physics_rate_hz = float(physics_rate_hz)
-        self.substeps = int(round(substeps))
-        self.physics_dt = 1.0 / physics_rate_hz
+        self.physics_dt = physics_dt
         self.control_dt = self.substeps * self.physics_dt
         self.quadrotor = Quadrotor(params, ground=True)
         self.autopilot = Autopilot(params, parameters, control_rate_hz)
