@@ -19,6 +19,7 @@ from offboard.cli import main
         (["hover", "--vehicle", "no_such_vehicle"], "no_such_vehicle"),
         (["hover", "--speed", "0"], "--speed"),
         (["hover", "--speed", "nan"], "--speed"),
+        (["hover", "--speed", "5e-324"], "--speed 4.94066e-324: expected a factor in [0.01, 1000]"),
         (["hover", "--connect", "udpin://127.0.0.1:14540", "--speed", "5"], "mock vehicle only"),
         # fleets
         (["hover", "--vehicles", "0"], "--vehicles 0: expected 1..16"),

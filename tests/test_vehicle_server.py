@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import random
+import re
 import socket
 import struct
 
@@ -485,6 +486,11 @@ def test_bind_errors_are_input_errors():
         taken.close()
     with pytest.raises(InputError, match="speed"):
         VehicleServer(VehicleConfig(speed=-1, lockstep=True))
+    expected = "speed 1e-300: expected 0 (as fast as possible) or a factor in [0.01, 1000]"
+    with pytest.raises(InputError, match=re.escape(expected)):
+        VehicleServer(VehicleConfig(speed=1e-300, lockstep=True))
+    with pytest.raises(InputError, match="control rate nan Hz: expected 10 to 1000 Hz"):
+        VehicleServer(VehicleConfig(control_rate_hz=math.nan, gcs_port=0, lockstep=True))
 
 
 def test_fast_frames_decode_with_pymavlink_to_the_same_fields():

@@ -75,7 +75,7 @@ def register(subparsers) -> None:
         "--speed",
         type=float,
         default=1.0,
-        help="mock vehicle speed factor (vehicle time runs N times faster); default 1",
+        help="mock vehicle speed factor, 0.01 to 1000 (vehicle time runs N times faster); default 1",
     )
     parser.add_argument("--log-dir", metavar="DIR", help="where the logs go (default: logs/<mission>-<timestamp>)")
     parser.add_argument(

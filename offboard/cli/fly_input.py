@@ -23,6 +23,7 @@ def prepare(args):
     from offboard.model.params import load_params
     from offboard.mqtt import parse_mqtt_url
     from offboard.sim import make_mission_controller
+    from offboard.vehicle.config import MAX_SPEED, MIN_SPEED, speed_in_range
 
     mission = load_mission(args.mission)
     if args.vehicle:
@@ -33,8 +34,8 @@ def prepare(args):
         mission = mission.replace(controller=args.controller, gains={})
     if args.setpoint:
         mission = mission.replace(setpoint=args.setpoint)
-    if not (math.isfinite(args.speed) and 0.0 < args.speed <= 1000.0):
-        raise InputError(f"--speed {args.speed:g}: expected a factor in (0, 1000]")
+    if not speed_in_range(args.speed):
+        raise InputError(f"--speed {args.speed:g}: expected a factor in [{MIN_SPEED:g}, {MAX_SPEED:g}]")
     members = fleet_members(args, parse_url)
     args.members = members
     timeout = args.connect_timeout

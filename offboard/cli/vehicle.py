@@ -51,7 +51,7 @@ def register(subparsers) -> None:
         type=float,
         default=1.0,
         metavar="N",
-        help="times faster than real time; 0 = as fast as possible (default 1)",
+        help="times faster than real time, 0.01 to 1000; 0 = as fast as possible (default 1)",
     )
     parser.add_argument(
         "--home",

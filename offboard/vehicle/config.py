@@ -13,6 +13,17 @@ from offboard.model.wind import WindSpec
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
 
 
+# vehicle seconds per wall second: at 0.01 a 45 s mission takes 75 min, beyond 1000 the pacing
+# sleeps are shorter than the scheduler's tick
+MIN_SPEED = 0.01
+MAX_SPEED = 1000.0
+
+
+def speed_in_range(speed: float) -> bool:
+    """Whether ``speed`` is a pacing factor the mock vehicle flies (finite, in range)."""
+    return MIN_SPEED <= speed <= MAX_SPEED
+
+
 @dataclass
 class VehicleConfig:
     vehicle: str | VehicleParams = "x500"
@@ -41,8 +52,10 @@ class VehicleConfig:
     wind: WindSpec | None = None  # steady wind + Dryden turbulence
 
     def validated(self) -> VehicleConfig:
-        if not (self.speed >= 0 and math.isfinite(self.speed)):
-            raise InputError(f"speed {self.speed!r}: must be a finite number >= 0 (0: as fast as possible)")
+        if not (self.speed == 0 or speed_in_range(self.speed)):
+            raise InputError(
+                f"speed {self.speed!r}: expected 0 (as fast as possible) or a factor in [{MIN_SPEED:g}, {MAX_SPEED:g}]"
+            )
         lat, lon, alt = self.home
         if not (-90 <= lat <= 90 and -180 <= lon <= 180 and math.isfinite(alt)):
             raise InputError(f"home {self.home!r}: latitude in [-90, 90], longitude in [-180, 180], finite altitude")
