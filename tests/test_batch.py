@@ -67,6 +67,8 @@ def test_draws_are_seeded_and_independent_of_the_batch_size():
         ({"turbulence": {"hurricane": 1.0}}, "turbulence"),
         ({"turbulence": {"none": 0.0}}, "turbulence"),
         ({"wind_speed": {"kind": "gamma", "shape": 2.0}}, "wind_speed"),
+        ({"estimator": "px4_ekf3"}, "estimator: Value error, estimator 'px4_ekf3': expected ideal, px4_sih"),
+        ({"estimator": "no/such/estimator.yaml"}, "estimator: Value error, estimator 'no/such/estimator.yaml'"),
     ],
 )
 def test_config_errors_name_the_field(section, named):

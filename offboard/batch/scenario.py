@@ -143,6 +143,18 @@ class ScenarioConfig(_Strict):
     def _shorthand(cls, value):
         return _fixed_number(value)
 
+    @field_validator("estimator")
+    @classmethod
+    def _loadable_estimator(cls, value: str) -> str:
+        # each run loads it: a name or file that cannot load is refused before the first run
+        from offboard.model.estimator import load_estimator
+
+        try:
+            load_estimator(value)
+        except InputError as error:
+            raise ValueError(str(error)) from None
+        return value
+
     @field_validator(*RANGES)
     @classmethod
     def _in_range(cls, value, info):
