@@ -165,6 +165,28 @@ def test_px4s_attitude_loop_on_the_led_setpoint_tracks_the_moving_target(target,
     assert msg.body_yaw_rate == pytest.approx(-heading_rate, abs=1e-6)
 
 
+@pytest.mark.parametrize(
+    "roll_p, problem",
+    [
+        (1.4e-45, "MC_ROLL_P 1.4e-45, MC_PITCH_P 4, MC_YAW_P 2.8; the lead needs each finite and at least 1 1/s"),
+        (0.5, "MC_ROLL_P 0.5,"),
+        (math.nan, "MC_ROLL_P nan,"),
+        (math.inf, "MC_ROLL_P inf,"),
+        (None, "the vehicle did not report MC_ROLL_P"),
+    ],
+)
+def test_a_missing_or_vanishing_attitude_gain_gives_no_lead_and_says_why(roll_p, problem):
+    from offboard.link.setpoints import AttitudeLoop, attitude_loop_problem
+
+    values = {"MC_PITCH_P": 4.0, "MC_YAW_P": 2.8}
+    if roll_p is not None:
+        values["MC_ROLL_P"] = roll_p
+    assert AttitudeLoop.from_parameters(values) is None
+    assert problem in attitude_loop_problem(values)
+    values["MC_ROLL_P"] = 1.0  # the smallest gain led through
+    assert AttitudeLoop.from_parameters(values) == AttitudeLoop(1.0, 4.0, 2.8)
+
+
 def test_without_the_vehicles_gains_the_attitude_target_is_sent_as_it_is():
     params = load_params("px4_sih")
     encoder = SetpointEncoder("attitude", params)

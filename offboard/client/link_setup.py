@@ -14,7 +14,7 @@ from offboard.client import link_budget
 from offboard.client.supervision import Supervision
 from offboard.errors import InputError
 from offboard.link.clock import speed_from_readings
-from offboard.link.setpoints import AttitudeLoop
+from offboard.link.setpoints import ATTITUDE_LOOP_PARAMETERS, AttitudeLoop, attitude_loop_problem
 from offboard.model import px4_sih
 
 MSG_ID_ODOMETRY = mavlink.MAVLINK_MSG_ID_ODOMETRY
@@ -29,7 +29,6 @@ MSG_ID_AUTOPILOT_VERSION = mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
 
 # Read from the vehicle before flying: the attitude loop an attitude setpoint goes through, and
 # SIH's model parameters when the vehicle is PX4's simulator (compared with the mission's model).
-ATTITUDE_LOOP_PARAMETERS = ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P")
 # A narrow line's budget needs the vehicle's speed: measured from this many clock readings over
 # this many wall seconds (a queueing line delivers in bursts, and a short span misreads it).
 SPEED_READINGS = 9
@@ -131,8 +130,7 @@ class LinkSetup(Supervision):
             self.encoder.attitude_loop = loop
             if loop is None:
                 self._notice(
-                    "attitude setpoints: the vehicle did not report MC_ROLL_P, MC_PITCH_P, MC_YAW_P; "
-                    "sending the law's attitude without lead compensation"
+                    f"attitude setpoints: {attitude_loop_problem(values)}; sending the law's attitude without lead"
                 )
         sih = {name: values[name] for name in px4_sih.SIH_PARAMETERS if name in values}
         if sih:

@@ -54,6 +54,12 @@ def _check_finite(name: str, values) -> None:
             raise NonFiniteCommand(f"non-finite {name} in the control law's command: {tuple(values)}")
 
 
+ATTITUDE_LOOP_PARAMETERS = ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P")
+# [1/s] the lead turns the setpoint ahead by 1/K s of the target's motion: below 1/s (PX4's
+# defaults are 6.5 and 2.8) that is more than a second ahead, and at a float32 denormal infinite
+MIN_LEAD_GAIN = 1.0
+
+
 @dataclass(frozen=True, slots=True)
 class AttitudeLoop:
     """The vehicle's attitude controller as an attitude setpoint meets it: PX4's quaternion P
@@ -68,11 +74,21 @@ class AttitudeLoop:
 
     @classmethod
     def from_parameters(cls, values) -> AttitudeLoop | None:
-        """From the vehicle's MC_ROLL_P, MC_PITCH_P, MC_YAW_P; None unless all three are positive."""
-        gains = [values.get(name) for name in ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P")]
-        if any(g is None or not math.isfinite(g) or g <= 0.0 for g in gains):
+        """From the vehicle's MC_ROLL_P, MC_PITCH_P, MC_YAW_P; None unless all three are
+        finite and at least :data:`MIN_LEAD_GAIN`."""
+        gains = [values.get(name) for name in ATTITUDE_LOOP_PARAMETERS]
+        if any(g is None or not MIN_LEAD_GAIN <= g < math.inf for g in gains):
             return None
         return cls(*gains)
+
+
+def attitude_loop_problem(values) -> str:
+    """Why :meth:`AttitudeLoop.from_parameters` makes no loop of the vehicle's ``values``."""
+    missing = [name for name in ATTITUDE_LOOP_PARAMETERS if values.get(name) is None]
+    if missing:
+        return f"the vehicle did not report {', '.join(missing)}"
+    reported = ", ".join(f"{name} {values[name]:g}" for name in ATTITUDE_LOOP_PARAMETERS)
+    return f"the vehicle reports {reported}; the lead needs each finite and at least {MIN_LEAD_GAIN:g} 1/s"
 
 
 def led_attitude(attitude, target_rates, heading_rate: float, loop: AttitudeLoop):
