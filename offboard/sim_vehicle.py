@@ -82,7 +82,7 @@ def fly_vehicle(
     if not (math.isfinite(latency) and 0.0 <= latency <= 1.0):
         raise InputError(f"latency {latency!r}: expected 0..1 s")
     rate = float(control_rate_hz or mission.control_rate_hz)
-    check_rates(physics_dt, rate)  # out of range, the vehicle's own arithmetic overflows before it checks
+    check_rates(physics_dt, rate)  # the law's rate: the vehicle checks its own (250 Hz) alone
     law = mission_law(mission, controller)
     nominal = mission.vehicle
     plant = plant_params or nominal

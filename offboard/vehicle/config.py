@@ -13,8 +13,8 @@ from offboard.model.wind import WindSpec
 DEFAULT_HOME = (47.397742, 8.545594, 488.0)  # PX4 SITL's default home (Zurich)
 
 
-# vehicle seconds per wall second: at 0.01 a 45 s mission takes 75 min, beyond 1000 the pacing
-# sleeps are shorter than the scheduler's tick
+# vehicle seconds per wall second: at 0.01 a 45 s mission takes 75 min; at 1000 a 4 ms control
+# period has 4 us of wall time, already faster than a tick runs (0: as fast as it runs)
 MIN_SPEED = 0.01
 MAX_SPEED = 1000.0
 
