@@ -28,6 +28,19 @@ def _comparable(results):
     return [{k: v for k, v in r.as_dict().items() if k != "wall_time"} for r in results]
 
 
+def _loopback_cluster(distributed):
+    """A two-worker Dask cluster in this process, every socket on 127.0.0.1 (its HTTP server on
+    a free port: two xdist workers may run one each)."""
+    return distributed.LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=False,
+        protocol="tcp",
+        host="127.0.0.1",
+        dashboard_address="127.0.0.1:0",
+    )
+
+
 def test_process_pool_dask_and_in_process_agree_run_for_run(short_path):
     distributed = pytest.importorskip("dask.distributed")
     mission = load_mission(short_path)
@@ -37,9 +50,7 @@ def test_process_pool_dask_and_in_process_agree_run_for_run(short_path):
     with open_backend(workers=2) as backend:
         pooled = run_batch(backend, mission, "backstepping", "attitude", None, scenarios)
     with (
-        distributed.LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1", dashboard_address=None
-        ) as cluster,
+        _loopback_cluster(distributed) as cluster,
         open_backend(scheduler=cluster.scheduler_address) as backend,
     ):  # what --scheduler ADDRESS does
         assert backend.name == f"dask scheduler {cluster.scheduler_address}"
@@ -77,9 +88,7 @@ def test_torques_batches_fly_together_as_each_run_alone(short_path):
         together = fly_jobs(backend, jobs, lambda done, total: seen.append((done, total)))
     assert seen[-1] == (5, 5) and [done for done, _ in seen] == sorted(done for done, _ in seen)
     with (
-        distributed.LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1", dashboard_address=None
-        ) as cluster,
+        _loopback_cluster(distributed) as cluster,
         open_backend(scheduler=cluster.scheduler_address) as backend,
     ):
         dasked = fly_jobs(backend, jobs)
