@@ -81,6 +81,19 @@ def test_assembler_prefers_odometry_and_drops_old_or_bad_samples():
     assert asm.latest is s2
 
 
+@pytest.mark.parametrize(
+    "q", [(0.0, 0.0, 0.0, 0.0), (1e-45, 0.0, 0.0, 0.0), (3e38, 3e38, 0.0, 0.0), (2.0, 0.0, 0.0, 0.0)]
+)
+def test_a_quaternion_that_is_no_rotation_is_a_rejected_sample_not_an_error(q):
+    # the client aborts on an exception in its telemetry path (its own bug): a packet must not raise
+    asm = TelemetryAssembler()
+    good = asm.update(odometry(t_us=1_000_000), 10.0)
+    assert asm.update(odometry(t_us=1_004_000, q=q), 10.004) is None and asm.rejected == 1
+    lpn = MAV.local_position_ned_encode(1000, 0, 0, -1, 0, 0, 0)
+    assert state_from_position_and_attitude(lpn, MAV.attitude_quaternion_encode(1004, *q, 0, 0, 0)) is None
+    assert asm.update(odometry(t_us=1_008_000, q=(S45, 0, 0, S45)), 10.008) is not None and asm.latest is not good
+
+
 def test_one_forged_timestamp_neither_moves_the_clock_nor_stops_the_stream():
     """A valid frame whose time_usec has one high bit flipped (524 s ahead) is dropped and
     counted; the genuine samples after it keep flowing and the vehicle time stays theirs."""

@@ -36,11 +36,14 @@ def _finite(*values: float) -> bool:
 
 
 def state_from_odometry(msg) -> State | None:
-    """ODOMETRY -> State, or None if the message is not usable (NaN fields, unknown frame)."""
+    """ODOMETRY -> State, or None if the message is not usable (NaN fields, unknown frame, a
+    quaternion that is not a rotation)."""
     q = tuple(float(v) for v in msg.q)
     if not _finite(msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, *q, msg.rollspeed, msg.pitchspeed, msg.yawspeed):
         return None
     if msg.frame_id not in (mavlink.MAV_FRAME_LOCAL_NED, getattr(mavlink, "MAV_FRAME_LOCAL_FRD", 20)):
+        return None
+    if not frames.is_unit_quaternion(q):
         return None
     attitude = frames.ned_frd_quaternion_to_enu_flu_euler(q)
     if msg.child_frame_id in _BODY_VELOCITY_FRAMES:
@@ -58,7 +61,7 @@ def state_from_position_and_attitude(position, attitude) -> State | None:
         return None
     if attitude.get_type() == "ATTITUDE_QUATERNION":
         q = (attitude.q1, attitude.q2, attitude.q3, attitude.q4)
-        if not _finite(*q):
+        if not frames.is_unit_quaternion(q):
             return None
         euler = frames.ned_frd_quaternion_to_enu_flu_euler(q)
     else:

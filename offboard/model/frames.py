@@ -188,6 +188,11 @@ def quaternion_conjugate(q: Sequence[float]) -> Quaternion:
     return (w, -x, -y, -z)
 
 
+def is_unit_quaternion(q: Sequence[float]) -> bool:
+    """Whether ``q`` is a rotation as MAVLink carries one: finite, of norm 0.5 to 1.5."""
+    return 0.25 < sum(v * v for v in q) < 2.25  # false for NaN
+
+
 def quaternion_normalize(q: Sequence[float]) -> Quaternion:
     """q / |q| with w >= 0 (q and -q are the same rotation; at w == 0 the first nonzero
     component is made positive)."""
@@ -278,15 +283,11 @@ def _swap(v: Sequence[float] | Array, mapping: Callable[[Any, Any, Any, bool], V
 
 
 def _enu_ned(x: Any, y: Any, z: Any, stack: bool) -> Vector3 | Array:
-    if stack:
-        return np.stack([y, x, -z], axis=-1)
-    return (y, x, -z)
+    return np.stack([y, x, -z], axis=-1) if stack else (y, x, -z)
 
 
 def _flu_frd(x: Any, y: Any, z: Any, stack: bool) -> Vector3 | Array:
-    if stack:
-        return np.stack([x, -y, -z], axis=-1)
-    return (x, -y, -z)
+    return np.stack([x, -y, -z], axis=-1) if stack else (x, -y, -z)
 
 
 @overload
@@ -294,11 +295,9 @@ def enu_to_ned(v: Array) -> Array: ...
 @overload
 def enu_to_ned(v: Sequence[float]) -> Vector3: ...
 def enu_to_ned(v: Sequence[float] | Array) -> Vector3 | Array:
-    """Inertial vector ENU -> NED: (east, north, up) -> (north, east, down).
+    """Inertial vector ENU -> NED: (east, north, up) -> (north, east, down), its own inverse.
 
-    A 3-sequence gives a tuple of floats; an array of shape (..., 3) gives an array. The map is
-    its own inverse, so ``ned_to_enu`` is the same function.
-    """
+    A 3-sequence gives a tuple of floats; an array of shape (..., 3) gives an array."""
     return _swap(v, _enu_ned)
 
 

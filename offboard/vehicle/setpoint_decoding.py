@@ -149,9 +149,8 @@ def attitude_or_rates_setpoint(message, params: VehicleParams) -> AttitudeSetpoi
         q = tuple(message.q)
         if not _finite(*q):
             raise InvalidSetpoint("quaternion not finite")
-        norm = math.sqrt(sum(v * v for v in q))
-        if not 0.5 < norm < 1.5:
-            raise InvalidSetpoint(f"quaternion norm {norm:.3f} is not ~1")
+        if not frames.is_unit_quaternion(q):
+            raise InvalidSetpoint(f"quaternion norm {math.sqrt(sum(v * v for v in q)):.3f} is not ~1")
         q_enu = frames.ned_frd_to_enu_flu_quaternion(q)
         feed_forward = frames.body_rates_frd_to_flu(*(0.0 if mask & (1 << i) else rates[i] for i in range(3)))
         yaw_ff = feed_forward[2] if not mask & 4 else NAN
