@@ -177,3 +177,24 @@ def test_the_searches_descend_a_bowl_and_repeat_for_a_seed(short_mission, optimi
     assert search(3) == search(3)
     with pytest.raises(InputError, match="optimizer"):
         _make_search("annealing", space, 0, 8)
+
+
+def test_tune_says_why_the_missions_own_flight_and_every_run_failed():
+    from types import SimpleNamespace
+
+    from offboard.cli.tune import failure_notes
+
+    def run(success, reason=""):
+        return SimpleNamespace(success=success, reason=reason)
+
+    crashed = "AttributeError: module has no attribute 'x'"
+    start = SimpleNamespace(
+        nominal=run(False, crashed), runs=[run(False, crashed), run(False, "diverged")] + [run(False, crashed)]
+    )
+    tuned = SimpleNamespace(nominal=run(True), runs=[run(True), run(False, "diverged")])
+    notes = failure_notes({"start": start, "tuned": tuned}, "attitude")
+    assert notes == [
+        f"the start gains' flight of the mission failed in attitude mode: {crashed}",
+        f"every Monte-Carlo run of the start gains failed, 2 of 3 with: {crashed}",
+    ]
+    assert failure_notes({"tuned": tuned}, "attitude") == []

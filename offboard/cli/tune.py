@@ -140,6 +140,23 @@ def _row(label: str, evaluation) -> list[str]:
     ]
 
 
+def failure_notes(evaluations: dict, mode: str) -> list[str]:
+    """Why the mission's own flight failed, for each evaluation whose did, and the reason most
+    of its Monte-Carlo runs failed for when every one of them did: a table of failures alone
+    does not tell a hard airframe from a setup that cannot fly at all."""
+    from collections import Counter
+
+    notes = []
+    for label, evaluation in evaluations.items():
+        if not evaluation.nominal.success:
+            notes.append(f"the {label} gains' flight of the mission failed in {mode} mode: {evaluation.nominal.reason}")
+        runs = evaluation.runs
+        if runs and all(not r.success for r in runs):
+            reason, count = Counter(r.reason for r in runs).most_common(1)[0]
+            notes.append(f"every Monte-Carlo run of the {label} gains failed, {count} of {len(runs)} with: {reason}")
+    return notes
+
+
 def run(args) -> int:
     import time
 
@@ -270,6 +287,8 @@ def run(args) -> int:
     table.add_row(*_row("start", start))
     table.add_row(*_row("tuned", best))
     Console(width=None if tty else 120).print(table)
+    for line in failure_notes({"start": start, "tuned": best}, tuned_in):
+        print(f"quad-offboard tune: {line}", file=sys.stderr)
     print(
         f"{outcome.evaluations} evaluations, {outcome.generations} generations in {outcome.wall_time:.0f} s; "
         f"wrote {out} (mission {tuned.name}, {tuned.controller}, {tuned.setpoint})"
