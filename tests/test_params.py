@@ -139,6 +139,13 @@ def test_nan_and_infinite_values_are_refused(tmp_path):
         assert "mass" in message
 
 
+def test_autopilot_gains_other_than_derived_or_px4_are_refused(tmp_path):
+    data = _x500_data()
+    data["autopilot_gains"] = "tuned"
+    message = _refused(_write(tmp_path, data))
+    assert "autopilot_gains" in message and "'derived' or 'px4'" in message
+
+
 def test_vehicle_that_cannot_hover_is_refused(tmp_path):
     data = _x500_data()
     data["mass"] = 50.0

@@ -15,7 +15,13 @@ from offboard.model.thrust import collective_from_normalized, normalized_from_co
 from offboard.vehicle.autopilot import LandedState, Result, SystemStatus
 from offboard.vehicle.control import AttitudeController, attitude_from_thrust_direction
 from offboard.vehicle.modes import NavState, decode_custom_mode, encode_custom_mode, nav_state_for
-from offboard.vehicle.parameters import Parameters, decode_param_value, encode_param_value, parameter_specs
+from offboard.vehicle.parameters import (
+    Parameters,
+    decode_param_value,
+    encode_param_value,
+    parameter_specs,
+    px4_default_gains,
+)
 from offboard.vehicle.setpoints import ActuatorSetpoint, AttitudeSetpoint, PositionSetpoint, RatesSetpoint
 from offboard.vehicle.simulation import SimulatedVehicle
 
@@ -55,6 +61,33 @@ def test_parameters_validate_and_encode_ints_bytewise():
     assert parameters["COM_OF_LOSS_T"] == 1.0
     raw = encode_param_value(7, "int")
     assert raw != 7.0 and decode_param_value(raw, "int") == 7
+
+
+def test_px4_sih_flies_px4s_own_gains_and_other_airframes_gains_fitted_to_them():
+    px4_sih = {spec.name: spec.default for spec in parameter_specs(load_params("px4_sih"))}
+    assert px4_default_gains().items() <= px4_sih.items()
+    assert (px4_sih["MC_ROLL_P"], px4_sih["MC_ROLLRATE_P"], px4_sih["MC_ROLLRATE_D"]) == (4.0, 0.15, 0.003)
+    x500 = {spec.name: spec.default for spec in parameter_specs(X500)}
+    assert x500["MC_ROLLRATE_P"] != 0.15 and x500["MC_YAWRATE_P"] > 1.0
+
+
+def test_px4_sih_answers_a_body_rate_step_as_px4_sitl_does():
+    """PX4 SITL's SIH quadrotor answers a roll-rate setpoint like a second-order loop of damping
+    0.63-0.65 (fitted to two ULogs; the preset's rate_loop_time_constant): 7-8 % overshoot,
+    peaking about 0.23 s after the step. The mock with PX4's gains answers so too."""
+    params = load_params("px4_sih")
+    v = vehicle("px4_sih")
+    ap = v.autopilot
+    ap.receive_setpoint(RatesSetpoint((0.0, 0.0, 0.0), 0.0))
+    ap.arm()
+    ap.set_mode(NavState.OFFBOARD)
+    fly_with(v, RatesSetpoint((0.0, 0.0, 0.0), 1.3 * params.hover_thrust), 1.0)
+    fly_with(v, RatesSetpoint((0.0, 0.0, 0.0), params.hover_thrust), 1.0)
+    assert not ap.landed
+    start = v.t
+    response = [(v.tick(RatesSetpoint((1.0, 0.0, 0.0), params.hover_thrust)).p, v.t - start) for _ in range(75)]
+    peak, at = max(response)
+    assert 1.04 < peak < 1.10 and 0.19 < at < 0.30
 
 
 def test_takeoff_hold_land_and_auto_disarm():

@@ -137,6 +137,11 @@ class VehicleParams(_Strict):
         description="the errors of the vehicle's reported state (offboard.model.estimator): "
         "what `--estimator PRESET` flies",
     )
+    autopilot_gains: Literal["derived", "px4"] = Field(
+        "derived",
+        description="the attitude and rate gains (MC_*) the mock vehicle's autopilot flies: derived from "
+        "the motors and inertia, or PX4's own defaults (what PX4 SITL's SIH quadrotor flies)",
+    )
 
     @model_validator(mode="after")
     def _can_hover(self) -> VehicleParams:

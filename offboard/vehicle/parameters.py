@@ -9,7 +9,8 @@ normalised torque per rad/s, per rad, per rad/s^2): the autopilot flies PX4's co
 (:mod:`offboard.control.px4_cascade`), which turns normalised torque into newton metres with
 PX4's control-allocation scaling of this vehicle. The gain defaults are scaled to each
 airframe's own motors and inertia (``rate_gain_defaults``), so every preset flies without
-tuning; everything else defaults to PX4's values.
+tuning, unless the airframe flies PX4's own gains (``autopilot_gains: px4``, the ``px4_sih``
+preset: PX4 SITL's SIH quadrotor runs PX4's defaults); everything else defaults to PX4's values.
 """
 
 from __future__ import annotations
@@ -46,9 +47,11 @@ def rate_gain_defaults(params: VehicleParams, control_rate_hz: float) -> dict[st
     normalised-torque gains through the vehicle's inertia and PX4's allocation scaling
     (``Airframe.torque_scale``). On the x500 that gives MC_ROLLRATE_P ~0.17 (PX4's default
     0.15) but MC_YAWRATE_P ~1.2 (PX4's 0.2): the mock's yaw is stiffer than PX4's default
-    tuning, whose yaw rate loop is about as slow as its yaw attitude loop. PX4's own defaults
-    are the ``pid`` baseline's (:mod:`offboard.control.pid`).
+    tuning, whose yaw rate loop is about as slow as its yaw attitude loop. An airframe with
+    ``autopilot_gains: px4`` gets PX4's own defaults instead (:func:`px4_default_gains`).
     """
+    if params.autopilot_gains == "px4":
+        return px4_default_gains()
     from offboard.control.px4_cascade import Airframe  # the vehicle side of the normalised torque
 
     scale = Airframe(params).torque_scale
@@ -71,6 +74,18 @@ def rate_gain_defaults(params: VehicleParams, control_rate_hz: float) -> dict[st
         "MC_YAW_P": min(2.8, yaw_rate_p / 4.5),
         "MC_YAW_WEIGHT": 0.4,
     }
+
+
+def px4_default_gains() -> dict[str, float]:
+    """PX4's own defaults for the gains :func:`rate_gain_defaults` derives, by PX4 name: the
+    ``pid`` baseline's defaults (:class:`offboard.control.pid.PidGains`), which PX4 SITL's SIH
+    quadrotor flies."""
+    from offboard.control.pid import PidGains
+
+    defaults = PidGains()
+    names = [f"MC_{axis}RATE_{term}" for axis in ("ROLL", "PITCH", "YAW") for term in ("P", "I", "D")]
+    names += ["MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P", "MC_YAW_WEIGHT"]
+    return {name: float(getattr(defaults, name.lower())) for name in names}
 
 
 def _spec(name, default, kind, minimum, maximum, description):
