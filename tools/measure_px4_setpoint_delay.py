@@ -1,21 +1,22 @@
 """How long an offboard setpoint takes to act on PX4 SITL, against the mock vehicle.
 
-Flies PX4 SITL SIH (``PX4_SITL_DIR``) in OFFBOARD rates mode with pymavlink alone: streams
-SET_ATTITUDE_TARGET (type_mask 128) in answer to each ODOMETRY, arms, climbs, then gives
-``--steps`` roll-rate pulses of ``--rate`` rad/s, each sent in answer to the ODOMETRY sample of
-vehicle time T. The same pulses are flown by the mock vehicle's autopilot
-(``offboard.vehicle.simulation.SimulatedVehicle``, ``px4_sih``), the pulse applied from the tick
-that starts at T as ``simulate`` applies a setpoint sent with no latency. For each pulse it prints
-when the roll rate (ODOMETRY's ``rollspeed``; the mock's true rate) first reaches 10, 30 and 50 %
-of the pulse, in vehicle time after T; PX4's minus the mock's is the delay the mock leaves out.
+Flies PX4 SITL SIH (``PX4_SITL_DIR``) in OFFBOARD with pymavlink alone: streams
+SET_ATTITUDE_TARGET in answer to each ODOMETRY, arms, climbs, then gives ``--steps`` pulses,
+each sent in answer to the ODOMETRY sample of vehicle time T: with ``--mode rates`` (type_mask
+128) a roll rate of ``--rate`` rad/s, with ``--mode attitude`` (type_mask 7) a roll of ``--rate``
+rad about the heading held since take-off, each followed by its opposite. The same pulses are
+flown by the mock vehicle's autopilot (``offboard.vehicle.simulation.SimulatedVehicle``,
+``px4_sih``), the pulse applied from the tick that starts at T as ``simulate`` applies a
+setpoint sent with no latency. For each pulse it prints when the roll rate or the roll
+(ODOMETRY's; the mock's true state) first reaches 10, 30 and 50 % of the pulse, in vehicle time
+after T; PX4's minus the mock's is the delay the mock leaves out.
 
-    PX4_SITL_DIR=... .venv/bin/python tools/measure_px4_setpoint_delay.py [--steps 6] [--speed 2]
+    PX4_SITL_DIR=... .venv/bin/python tools/measure_px4_setpoint_delay.py [--mode attitude --rate 0.2] [--steps 6]
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import statistics
 import sys
 import time
@@ -69,11 +70,6 @@ def pulse_rate(t: float, starts: list[float], rate: float, mode: str) -> float:
     return 0.0
 
 
-def roll_of(q) -> float:
-    w, x, y, z = q
-    return math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-
-
 def fly_px4(steps: int, rate: float, speed: float, mode: str) -> list[list[float]]:
     from offboard import sitl
 
@@ -102,8 +98,8 @@ def fly_px4(steps: int, rate: float, speed: float, mode: str) -> list[list[float
             if msg is None:
                 raise SystemExit("ODOMETRY stopped")
             t = msg.time_usec / 1e6
-            samples.append((t, msg.rollspeed if mode == "rates" else roll_of(msg.q)))
-            thrust, roll_rate = 0.0, 0.0
+            samples.append((t, msg.rollspeed if mode == "rates" else frames.quaternion_to_euler(msg.q)[0]))
+            thrust, pulse = 0.0, 0.0
             if phase == "settle" and t > 10.0:
                 phase, t_phase = "stream", t
             elif phase == "stream" and t - t_phase > 1.5:
@@ -117,21 +113,18 @@ def fly_px4(steps: int, rate: float, speed: float, mode: str) -> list[list[float
                     starts = [t + 1.0 + k * SPACING for k in range(steps)]
             elif phase == "hover":
                 thrust = hover
-                roll_rate = pulse_rate(t, starts, rate, mode)
+                pulse = pulse_rate(t, starts, rate, mode)
                 if t > starts[-1] + SPACING:
                     break
             if mode == "rates":
                 conn.mav.set_attitude_target_send(
-                    int(t * 1000) & 0xFFFFFFFF, *target, 128, [1.0, 0.0, 0.0, 0.0], roll_rate, 0.0, 0.0, thrust
+                    int(t * 1000) & 0xFFFFFFFF, *target, 128, [1.0, 0.0, 0.0, 0.0], pulse, 0.0, 0.0, thrust
                 )
-            else:  # a roll of roll_rate [rad] about the heading held since take-off
-                yaw = yaw_of(msg.q) if held_yaw is None else held_yaw
+            else:  # a roll of ``pulse`` about the heading held since take-off (NED, FRD)
+                yaw = frames.quaternion_to_euler(msg.q)[2] if held_yaw is None else held_yaw
                 if phase in ("climb", "hover") and held_yaw is None:
                     held_yaw = yaw
-                q = frames.quaternion_multiply(
-                    (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)),
-                    (math.cos(roll_rate / 2), math.sin(roll_rate / 2), 0.0, 0.0),
-                )
+                q = frames.euler_to_quaternion(pulse, 0.0, yaw)
                 conn.mav.set_attitude_target_send(
                     int(t * 1000) & 0xFFFFFFFF, *target, 7, list(q), 0.0, 0.0, 0.0, thrust
                 )
@@ -141,11 +134,6 @@ def fly_px4(steps: int, rate: float, speed: float, mode: str) -> list[list[float
         return [crossings(times, [v for _, v in samples], start, rate) for start in answered]
     finally:
         px4.stop()
-
-
-def yaw_of(q) -> float:
-    w, x, y, z = q
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def fly_mock(steps: int, rate: float, mode: str) -> list[list[float]]:
