@@ -55,8 +55,8 @@ def _check_finite(name: str, values) -> None:
 
 
 ATTITUDE_LOOP_PARAMETERS = ("MC_ROLL_P", "MC_PITCH_P", "MC_YAW_P")
-# [1/s] the lead turns the setpoint ahead by 1/K s of the target's motion: below 1/s (PX4's
-# defaults are 6.5 and 2.8) that is more than a second ahead, and at a float32 denormal infinite
+# [1/s] the lead turns the setpoint ahead by 1/K s of the target's motion: below 1/s (PX4 SITL
+# flies 4.0 and 2.8) that is more than a second ahead, and at a float32 denormal infinite
 MIN_LEAD_GAIN = 1.0
 
 

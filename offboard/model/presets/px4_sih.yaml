@@ -29,9 +29,9 @@ angular_damping: 0.025
 # vehicle_rates_setpoint -> vehicle_angular_velocity in two SITL ULogs): first-order time
 # constant 2 * damping / frequency = 0.075 s.
 rate_loop_time_constant: 0.075
-# PX4 SITL's SIH quadrotor flies PX4's default attitude and rate gains (read from the firmware:
-# MC_ROLL_P = MC_PITCH_P 4.0, MC_YAW_P 2.8, MC_ROLLRATE_P/I/D 0.15/0.2/0.003, MC_YAWRATE_P/I
-# 0.2/0.1), so the mock vehicle flies those too, not gains derived from the motors.
+# PX4 SITL's SIH quadrotor flies PX4's default attitude and rate gains (read from the firmware;
+# they are the pid baseline's defaults, offboard/control/pid.py), so the mock vehicle flies those
+# too, not gains derived from the motors.
 autopilot_gains: px4
 # PX4 EKF2's output on SIH (what ODOMETRY reports) against SIH's ground truth (PX4 SIH at 2x), by
 # tools/measure_px4_estimator.py: medians over 5 ULogs (hover, figure8 and circle, attitude and
