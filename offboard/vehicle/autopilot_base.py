@@ -41,7 +41,8 @@ class AutopilotBase:
         self.airframe = Airframe(params, self.mixer)
         self.position_control = PositionController(self.airframe)
         self.attitude_control = AttitudeController()
-        self.rate_control = RateController(self.airframe)
+        self.rate_control = RateController(self.airframe, control_rate_hz)
+        self.control_rate_hz = control_rate_hz
         self._parameters_version = -1
         self._configure()
 
@@ -105,6 +106,7 @@ class AutopilotBase:
         px4_cascade.configure(
             values, self.position_control.control, self.attitude_control.control, self.rate_control.control
         )
+        self.rate_control.set_filters(self.control_rate_hz, values["IMU_GYRO_CUTOFF"], values["IMU_DGYRO_CUTOFF"])
 
     # ------------------------------------------------------------------ status
     def report(self, kind: str, text: str, severity: int = 6) -> None:

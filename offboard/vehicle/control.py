@@ -26,6 +26,7 @@ from offboard.control.px4_cascade import (
     body_z_to_attitude,
     filtered_derivative,
 )
+from offboard.control.px4_cascade.filters import LowPass2p
 from offboard.model import frames
 
 Vector3 = tuple[float, float, float]
@@ -74,23 +75,34 @@ class AttitudeController:
 
 class RateController:
     """Body-rate PID (PX4's RateControl, normalised torque) -> body torque [N m] of this
-    vehicle. The angular acceleration of the D term is the rate's derivative low-passed at
-    IMU_DGYRO_CUTOFF (30 Hz); ``saturation`` (positive and negative flags per axis, from the
-    allocation) stops the integrators pushing further, as PX4's allocator feedback does."""
+    vehicle, behind PX4's gyro filtering (:mod:`~offboard.control.px4_cascade.filters`): the
+    PID sees the rates low-passed at IMU_GYRO_CUTOFF, its D term the rates' finite difference
+    low-passed at IMU_DGYRO_CUTOFF (``set_filters``; a cutoff of 0 turns a filter off, as in
+    PX4). ``saturation`` (positive and negative flags per axis, from the allocation) stops the
+    integrators pushing further, as PX4's allocator feedback does."""
 
-    D_CUTOFF_HZ = 30.0
-
-    def __init__(self, airframe: Airframe) -> None:
+    def __init__(self, airframe: Airframe, sample_hz: float = 250.0) -> None:
         self.airframe = airframe
         self.control = RateControl()
-        self._tau = 1.0 / (2.0 * math.pi * self.D_CUTOFF_HZ)
         self.configure((0.15, 0.15, 0.2), (0.2, 0.2, 0.1), (0.003, 0.003, 0.0), (0.3, 0.3, 0.3))
-        self.reset()
+        self._filter_settings: tuple[float, float, float] | None = None
+        self.set_filters(sample_hz, 0.0, 30.0)
 
     def configure(self, p: Vector3, i: Vector3, d: Vector3, integrator_limit: Vector3 = (0.3, 0.3, 0.3)) -> None:
         self.control.set_pid_gains(p, i, d)
         x, y, z = integrator_limit
         self.control.integrator_limit = (x, y, z)
+
+    def set_filters(self, sample_hz: float, gyro_cutoff_hz: float, dgyro_cutoff_hz: float) -> None:
+        """The gyro low-passes for samples at ``sample_hz`` (the rate loop's rate); the loop
+        restarts its filters (and integrators) only when a cutoff or the rate changed."""
+        wanted = (sample_hz, gyro_cutoff_hz, dgyro_cutoff_hz)
+        if self._filter_settings == wanted:
+            return
+        self._filter_settings = wanted
+        self._gyro = LowPass2p(sample_hz, gyro_cutoff_hz)
+        self._dgyro = LowPass2p(sample_hz, dgyro_cutoff_hz)
+        self.reset()
 
     def reset(self) -> None:
         self.control.reset_integral()
@@ -103,9 +115,17 @@ class RateController:
         return self.control.integral
 
     def update(self, rates: Vector3, target: Vector3, dt: float, landed: bool = False) -> Vector3:
-        self._acceleration = filtered_derivative(rates, self._previous, self._acceleration, dt, self._tau)
+        previous = self._previous
+        if previous is None:
+            self._gyro.reset(rates)
+            self._dgyro.reset((0.0, 0.0, 0.0))
+        elif dt > 0.0:
+            self._acceleration = self._dgyro.apply(
+                ((rates[0] - previous[0]) / dt, (rates[1] - previous[1]) / dt, (rates[2] - previous[2]) / dt)
+            )
         self._previous = rates
-        return self.airframe.torque(self.control.update(rates, target, self._acceleration, dt, landed))
+        filtered = self._gyro.apply(rates)
+        return self.airframe.torque(self.control.update(filtered, target, self._acceleration, dt, landed))
 
     def saturated(self, given_up: tuple[float, float, float]) -> None:
         """The allocation gave up ``given_up`` (requested - achieved torque per axis [N m])."""

@@ -88,6 +88,17 @@ def px4_default_gains() -> dict[str, float]:
     return {name: float(getattr(defaults, name.lower())) for name in names}
 
 
+def gyro_filter_defaults(params: VehicleParams) -> dict[str, float]:
+    """The cutoffs [Hz] of the gyro low-passes in front of the rate loop
+    (:class:`~offboard.vehicle.control.RateController`). An airframe flying PX4's own gains gets
+    what PX4 SITL's SIH quadrotor reports (IMU_GYRO_CUTOFF 40, IMU_DGYRO_CUTOFF 20); the derived
+    gains were sized for the motor lag and the control period alone, so their gyro filter is
+    off (0, as in PX4) and the D term's low-pass is PX4's documented default, 30 Hz."""
+    if params.autopilot_gains == "px4":
+        return {"IMU_GYRO_CUTOFF": 40.0, "IMU_DGYRO_CUTOFF": 20.0}
+    return {"IMU_GYRO_CUTOFF": 0.0, "IMU_DGYRO_CUTOFF": 30.0}
+
+
 def _spec(name, default, kind, minimum, maximum, description):
     return ParamSpec(name, float(default), kind, float(minimum), float(maximum), description)
 
@@ -95,6 +106,7 @@ def _spec(name, default, kind, minimum, maximum, description):
 def parameter_specs(params: VehicleParams, control_rate_hz: float = 250.0) -> list[ParamSpec]:
     """Every parameter the mock serves, in the order PARAM_REQUEST_LIST lists them."""
     gains = rate_gain_defaults(params, control_rate_hz)
+    filters = gyro_filter_defaults(params)
     hover = params.mass * params.gravity / params.max_collective_thrust
     return [
         _spec("MAV_SYS_ID", 1, INT, 1, 250, "MAVLink system id"),
@@ -173,6 +185,22 @@ def parameter_specs(params: VehicleParams, control_rate_hz: float = 250.0) -> li
         _spec("MC_YAWRATE_D", gains["MC_YAWRATE_D"], FLOAT, 0.0, 0.1, "yaw rate D [norm torque per rad/s^2]"),
         _spec("MC_YAWRATE_K", 1.0, FLOAT, 0.01, 5.0, "yaw rate gain multiplier [-]"),
         _spec("MC_YR_INT_LIM", 0.3, FLOAT, 0.0, 1.0, "yaw rate integrator limit [norm torque]"),
+        _spec(
+            "IMU_GYRO_CUTOFF",
+            filters["IMU_GYRO_CUTOFF"],
+            FLOAT,
+            0.0,
+            1000.0,
+            "gyro low-pass of the rate loop [Hz] (0 off)",
+        ),
+        _spec(
+            "IMU_DGYRO_CUTOFF",
+            filters["IMU_DGYRO_CUTOFF"],
+            FLOAT,
+            0.0,
+            1000.0,
+            "low-pass of the D term's angular acceleration [Hz] (0 off)",
+        ),
     ]
 
 
