@@ -210,6 +210,26 @@ def test_attitude_setpoint_reaches_the_commanded_tilt_and_yaw():
     assert abs(state.roll - 0.2) < 0.02 and abs(state.pitch + 0.1) < 0.02 and abs(state.yaw - 0.5) < 0.03
 
 
+def test_a_new_attitude_setpoint_reaches_the_rate_loop_one_control_period_later():
+    """PX4's rate controller runs on each gyro sample, before the attitude controller has seen
+    that step's attitude estimate: the rate loop flies the rate setpoint of the period before."""
+    v = vehicle("px4_sih")
+    ap = v.autopilot
+    hover = load_params("px4_sih").hover_thrust
+    level = AttitudeSetpoint(frames.euler_to_quaternion(0.0, 0.0, 0.0), 1.3 * hover)
+    ap.receive_setpoint(level)
+    ap.arm()
+    ap.set_mode(NavState.OFFBOARD)
+    fly_with(v, level, 1.0)
+    fly_with(v, AttitudeSetpoint(level.quaternion, hover), 0.5)
+    before = ap.target_rates
+    rolled = AttitudeSetpoint(frames.euler_to_quaternion(0.2, 0.0, 0.0), hover)
+    v.tick(rolled)
+    assert ap.target_rates == pytest.approx(before, abs=1e-9)
+    v.tick(rolled)
+    assert ap.target_rates[0] > 0.5  # MC_ROLL_P 4 on a 0.2 rad error
+
+
 def test_body_rate_setpoint_is_tracked():
     v = vehicle()
     ap = v.autopilot

@@ -272,7 +272,9 @@ class Autopilot(Commander):
 
     def _attitude_loop(self, dt, s: State, attitude, thrust: float, yaw_rate_ff: float) -> tuple[float, ...]:
         """Attitude P at ~125 Hz (its bandwidth is ~6 rad/s), or at once on a new target; the
-        rate loop below runs every control period."""
+        rate loop below runs every control period on the rate setpoint of the period before, as
+        PX4's rate controller runs on each gyro sample before the attitude controller has seen
+        that step's attitude."""
         self._attitude_phase += 1
         if (
             self._attitude_rates is None
@@ -283,7 +285,8 @@ class Autopilot(Commander):
             q = self._quaternion or frames.euler_to_quaternion(s.roll, s.pitch, s.yaw)
             self._attitude_rates = self.attitude_control.update(q, attitude, yaw_rate_ff)
         self.target_attitude = attitude
-        rates = self._attitude_rates
+        rates = self._published_rates or self._attitude_rates
+        self._published_rates = self._attitude_rates
         self._last_thrust = thrust
         return self._rate_loop(dt, s, rates, thrust)
 

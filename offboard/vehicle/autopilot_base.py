@@ -84,6 +84,7 @@ class AutopilotBase:
         self._position_output: tuple | None = None
         self._attitude_phase = 0
         self._attitude_rates: tuple[float, float, float] | None = None
+        self._published_rates: tuple[float, float, float] | None = None
 
         # what the loops asked for (telemetry: ATTITUDE_TARGET, POSITION_TARGET_LOCAL_NED)
         self.target_attitude: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
@@ -167,3 +168,4 @@ class AutopilotBase:
         self.position_control.reset()
         self._position_output = None
         self._attitude_rates = None
+        self._published_rates = None
