@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import socket
 import subprocess
 import sys
 import time
@@ -160,6 +161,36 @@ def start_free(first_instance: int = 0, speed: float = 1.0, attempts: int = 8, *
     raise SitlUnavailable(f"no free PX4 instance in {first_instance}..{first_instance + attempts - 1}: {last}")
 
 
+def wait_for_vehicle_time(px4: Px4Instance, seconds: float, timeout: float | None = None) -> float:
+    """Listen on ``px4``'s API port until PX4's vehicle time (its messages' ``time_boot_ms``)
+    reaches ``seconds``; returns that time [s]. Nothing is sent, so PX4's API link still goes to
+    the client that binds the port next. Raises :class:`SitlUnavailable` when PX4 does not get
+    there within ``timeout`` s of wall time (default: twice the wait at PX4's speed, plus 20 s)."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    limit = timeout if timeout is not None else 20.0 + 2.0 * seconds / px4.speed
+    deadline = time.monotonic() + limit
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", px4.api_port))
+        sock.settimeout(0.2)
+        while time.monotonic() < deadline:
+            try:
+                data = sock.recv(65535)
+            except TimeoutError:
+                continue
+            try:
+                messages = parser.parse_buffer(data) or []
+            except mavlink.MAVError:
+                continue
+            for message in messages:
+                stamp = getattr(message, "time_boot_ms", None)
+                if message.get_srcSystem() == px4.system_id and isinstance(stamp, int) and stamp >= 1000.0 * seconds:
+                    return stamp * 1e-3
+    raise SitlUnavailable(f"PX4 instance {px4.instance} did not reach {seconds:g} s of vehicle time in {limit:.0f} s")
+
+
 @dataclass
 class Px4Flight:
     """One ``quad-offboard fly --connect`` flight against a fresh PX4 (see :func:`fly_mission`)."""
@@ -180,10 +211,13 @@ def fly_mission(
     speed: float = 1.0,
     niceness: int = 10,
     timeout: float = 600.0,
+    start_at: float = 0.0,
 ) -> Px4Flight:
     """Fly ``mission`` with ``quad-offboard fly MISSION --connect URL --log-dir LOG_DIR
     [options]`` (the whole user command, a child process) against a PX4 started for it on the
-    first free instance from ``first_instance``, and stop that PX4 whatever happens."""
+    first free instance from ``first_instance``, and stop that PX4 whatever happens. With
+    ``start_at`` the command starts once PX4 has run that many seconds of vehicle time
+    (:func:`wait_for_vehicle_time`)."""
     log_dir = Path(log_dir)
     started = time.perf_counter()
     try:
@@ -191,6 +225,11 @@ def fly_mission(
     except SitlUnavailable as error:
         return Px4Flight(log_dir, None, "no px4", str(error), time.perf_counter() - started, {})
     try:
+        if start_at > 0.0:
+            try:
+                wait_for_vehicle_time(px4, start_at)
+            except SitlUnavailable as error:
+                return Px4Flight(log_dir, None, "no px4", str(error), time.perf_counter() - started, {})
         command = [sys.executable, "-m", "offboard.cli", "fly", str(mission), "--connect", px4.url]
         command += ["--log-dir", str(log_dir), *options]
         try:

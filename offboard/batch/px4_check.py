@@ -6,6 +6,13 @@ flights alternate (start, tuned, start, ...) so that the machine's load falls on
 flight's RMSE is :func:`offboard.batch.run.log_metrics`'s, the tuner's nominal RMSE: the distance
 of PX4's estimate to the reference over the mission's own segments, take-off and landing left
 out.
+
+SIH draws its sensor noise the same way from every boot, so EKF2's error is one time series
+since boot, whatever the gains (two figure8 flights' position errors correlate at 0.999). N
+flights started at the same moment after boot are one draw of that error, not N. So pair ``k``
+(a start and a tuned flight) starts ``START_STAGGER`` s of vehicle time later than pair ``k -
+1``: each pair flies its own stretch of the error, and its two flights fly the same stretch,
+which makes the comparison a paired one (:func:`verdict`).
 """
 
 from __future__ import annotations
@@ -19,6 +26,10 @@ from pathlib import Path
 from offboard import sitl
 
 PX4_AIRFRAME = "px4_sih"  # the vehicle preset of PX4 SITL's SIH quadrotor
+# [s] of vehicle time between the pairs' starts: EKF2's error on SIH decorrelates over a few
+# seconds (its biases' correlation times are 3-7 s), and figure8's RMSE moved by up to 1.3 cm
+# between starts 13 s apart
+START_STAGGER = 14.0
 
 
 @dataclass
@@ -54,14 +65,21 @@ def fly_each(
     first_instance: int = 0,
     report: Callable[[CheckedFlight], None] | None = None,
 ) -> list[CheckedFlight]:
-    """``flights`` PX4 flights of each of ``missions`` (label -> mission file), alternating."""
+    """``flights`` PX4 flights of each of ``missions`` (label -> mission file), alternating;
+    flight ``k`` of each starts at ``(k - 1) * START_STAGGER`` s of PX4's vehicle time."""
     from offboard.batch.run import log_metrics
     from offboard.log import FlightLog
 
     checked = []
     for number in range(1, flights + 1):
         for label, path in missions.items():
-            flight = sitl.fly_mission(path, log_root / f"{label}-{number}", speed=speed, first_instance=first_instance)
+            flight = sitl.fly_mission(
+                path,
+                log_root / f"{label}-{number}",
+                speed=speed,
+                first_instance=first_instance,
+                start_at=(number - 1) * START_STAGGER,
+            )
             rmse = max_error = math.nan
             if flight.meta:
                 metrics = log_metrics(FlightLog.read(flight.log_dir))
@@ -86,3 +104,21 @@ def summary(checked: list[CheckedFlight], label: str) -> dict:
         "rmse_min": min(rmse) if rmse else math.nan,
         "rmse_max": max(rmse) if rmse else math.nan,
     }
+
+
+def paired_changes(checked: list[CheckedFlight], before: str = "start", after: str = "tuned") -> list[float]:
+    """``after``'s RMSE minus ``before``'s [m] for each flight number both flew to the end."""
+    done = {(c.label, c.number): c.rmse for c in checked if c.outcome == "done" and math.isfinite(c.rmse)}
+    numbers = sorted({number for label, number in done if label == before})
+    return [done[(after, n)] - done[(before, n)] for n in numbers if (after, n) in done]
+
+
+def verdict(changes: list[float]) -> str:
+    """ "beat" when the tuned gains flew better in every pair, "lost to" when worse in every
+    pair, else "did not clearly differ from" (with fewer than two pairs too: one pair is one
+    stretch of EKF2's error)."""
+    if len(changes) >= 2 and all(change < 0.0 for change in changes):
+        return "beat"
+    if len(changes) >= 2 and all(change > 0.0 for change in changes):
+        return "lost to"
+    return "did not clearly differ from"

@@ -18,9 +18,11 @@ same gains; a ``--budget`` in seconds may stop after a different number of gener
 
 ``--px4-check N`` then flies N flights each with the start and the tuned gains on PX4 SITL
 (``PX4_SITL_DIR``, the ``px4_sih`` vehicle), alternating, each the whole ``fly --connect``
-command against a fresh PX4 (``offboard.batch.px4_check``); it prints each flight and a
-side-by-side table, keeps the logs in ``<out>-px4/`` and exits 1 when a tuned flight did not end
-done. Both are refused before the search when PX4 cannot run or the vehicle is not ``px4_sih``.
+command against a fresh PX4 (``offboard.batch.px4_check``), pair k starting 14 (k - 1) s of
+vehicle time after PX4's boot so that each pair flies its own stretch of EKF2's error; it prints
+each flight, a side-by-side table and the paired verdict, keeps the logs in ``<out>-px4/`` and
+exits 1 when a tuned flight did not end done. Both are refused before the search when PX4
+cannot run or the vehicle is not ``px4_sih``.
 """
 
 from __future__ import annotations
@@ -63,7 +65,8 @@ def register(subparsers) -> None:
         type=int,
         default=0,
         metavar="N",
-        help="then fly N flights each with the start and the tuned gains on PX4 SITL (PX4_SITL_DIR; --vehicle px4_sih)",
+        help="then fly N flights each with the start and the tuned gains on PX4 SITL (PX4_SITL_DIR; "
+        "--vehicle px4_sih), pair k started 14 (k - 1) s after PX4's boot",
     )
     parser.add_argument("--px4-speed", type=float, default=2.0, metavar="F", help="PX4 SITL speed factor (default 2)")
     parser.add_argument("--px4-instance", type=int, default=0, metavar="I", help="first PX4 instance tried (default 0)")
@@ -322,7 +325,7 @@ def check_on_px4(args, tuned_path, start_mapping: dict, header: str) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from offboard.batch.px4_check import fly_each, summary
+    from offboard.batch.px4_check import fly_each, paired_changes, summary, verdict
 
     log_root = Path(tuned_path).with_suffix("").with_name(Path(tuned_path).stem + "-px4")
     start_path = log_root / "start.yaml"
@@ -357,16 +360,13 @@ def check_on_px4(args, tuned_path, start_mapping: dict, header: str) -> int:
         )
     Console(width=None if sys.stdout.isatty() else 120).print(table)
     before, after = figures["start"]["rmse_median"], figures["tuned"]["rmse_median"]
-    if math.isfinite(before) and math.isfinite(after) and before > 0:
-        if figures["tuned"]["rmse_max"] < figures["start"]["rmse_min"]:
-            verdict = "beat"
-        elif figures["tuned"]["rmse_min"] > figures["start"]["rmse_max"]:
-            verdict = "lost to"
-        else:  # the spreads overlap: a median's change alone is not a result
-            verdict = "did not clearly differ from"
+    changes = paired_changes(checked)
+    if changes and math.isfinite(before) and math.isfinite(after) and before > 0:
+        better = sum(change < 0.0 for change in changes)
         print(
-            f"on PX4 the tuned gains {verdict} the start gains: median RMSE {100 * before:.2f} -> "
-            f"{100 * after:.2f} cm ({100 * (after - before) / before:+.0f} %, over {args.px4_check} flight(s) each)"
+            f"on PX4 the tuned gains {verdict(changes)} the start gains: median RMSE {100 * before:.2f} -> "
+            f"{100 * after:.2f} cm ({100 * (after - before) / before:+.0f} %), better in {better} of "
+            f"{len(changes)} pair(s) flown through the same stretch of EKF2's error"
         )
     if figures["tuned"]["done"] < figures["tuned"]["flights"]:
         print("quad-offboard tune: a PX4 flight with the tuned gains did not end done", file=sys.stderr)
