@@ -3,9 +3,10 @@
 * ``simulate`` through the mock's autopilot with the ideal estimator (one run, deterministic),
 * ``simulate`` with the ``px4_sih`` estimator model (median over ``--seeds`` seeds),
 * ``fly`` through the embedded mock (``--mock``; ``--mock-estimator px4_sih`` for its model),
-* PX4 SITL SIH (``--px4 N`` flights each, instance 20+, niced; or ``--px4-logs DIR ...``: the
-  log directories of earlier ``fly --connect ... --vehicle px4_sih`` flights, matched by their
-  summary's mission, controller and setpoint),
+* PX4 SITL SIH (``--px4 N`` flights each, instance 20+, niced, flight k started k x 14 s into
+  PX4's vehicle time so that each flies its own stretch of EKF2's error; or ``--px4-logs DIR
+  ...``: the log directories of earlier ``fly --connect ... --vehicle px4_sih`` flights,
+  matched by their summary's mission, controller and setpoint),
 
 the RMSE of the estimate against the reference over the mission's tracking segment (what
 ``fly`` reports), and each prediction's ratio to PX4's median.
@@ -93,11 +94,14 @@ def _fly(
 
 def _px4_flights(mission, law, mode, flights, workdir) -> list[float]:
     from offboard import sitl
+    from offboard.batch.px4_check import START_STAGGER
 
     out = []
     for k in range(flights):
         px4 = sitl.start(instance=20, speed=2.0, niceness=19)
         try:
+            # SIH repeats its sensor noise from every boot: flight k flies its own stretch of EKF2's error
+            sitl.wait_for_vehicle_time(px4, k * START_STAGGER)
             value = _fly(mission, law, mode, workdir / f"px4-{mission}-{law}-{mode}-{k}", connect=px4.url)
         finally:
             px4.stop()

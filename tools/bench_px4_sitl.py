@@ -12,7 +12,10 @@ reference over the mission's own segments (figure8: ``figure8``; circle: ``circl
 position controller on the same reference (``--setpoint position``); ``--hover-floor S``
 flies an S-second hover, whose RMSE is what the estimator's noise leaves any law. Per cell:
 RMSE and max error (median, min-max over the flights), the telemetry rate achieved, setpoint
-latency p50/p99, missed deadlines and aborts.
+latency p50/p99, missed deadlines and aborts. Flight k (from 0) of a cell starts k x 14 s of
+vehicle time after its PX4's boot (``offboard.batch.px4_check.START_STAGGER``): SIH draws the
+same sensor noise from every boot, so flights started alike fly one draw of EKF2's error and
+their spread says nothing about it.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from offboard import sitl
+from offboard.batch.px4_check import START_STAGGER
 
 MAIN_SEGMENTS = {
     "figure8": ("figure8",),
@@ -84,7 +88,10 @@ def fly_once(job: dict, instance: int, speed: float, workdir: Path) -> dict:
     options = ["--vehicle", "px4_sih", "--setpoint", job["mode"]]
     if job["law"] != "px4":
         options += ["--controller", job["law"]]
-    flight = sitl.fly_mission(job["mission"], log_dir, options, first_instance=instance, speed=speed)
+    # flight k starts k START_STAGGER s after PX4's boot: SIH repeats its sensor noise from every
+    # boot, so flights started alike would all fly one draw of EKF2's error
+    start_at = job["flight"] * START_STAGGER
+    flight = sitl.fly_mission(job["mission"], log_dir, options, first_instance=instance, speed=speed, start_at=start_at)
     result = {**job, "exit": flight.exit_code, "wall": flight.wall_time, "outcome": flight.outcome}
     if not flight.meta:
         return {**result, "reason": flight.reason}
