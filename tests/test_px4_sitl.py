@@ -360,14 +360,18 @@ def test_tune_checks_its_gains_on_px4_side_by_side(worker_id, tmp_path):
     assert start["x"] != yaml.safe_load(out.read_text())["gains"]["x"]  # the two flew different gains
 
 
-def test_a_flight_started_later_in_vehicle_time_flies_from_there(worker_id, tmp_path):
-    """The PX4 check's staggered start: the client starts once PX4 has run 9 s of vehicle time,
-    and PX4 still gives it its API link (nothing was sent while waiting)."""
+def test_a_flight_started_later_in_vehicle_time_flies_from_there(px4, tmp_path):
+    """The PX4 check's staggered start: waiting for 9 s of PX4's vehicle time returns within a
+    message period of it, and PX4 still gives the API link to the client that comes next
+    (nothing was sent while waiting)."""
+    reached = sitl.wait_for_vehicle_time(px4, 9.0)
+    assert 9.0 <= reached < 9.5
     mission = tmp_path / "hop.yaml"
     mission.write_text(PX4_HOP)
     log_dir = tmp_path / "logs"
-    flight = sitl.fly_mission(mission, log_dir, speed=SPEED, first_instance=_instances(worker_id).start, start_at=9.0)
-    assert flight.outcome == "done", flight.reason
-    tlog = mavutil.mavlink_connection(str(log_dir / "flight.tlog"))
-    first = tlog.recv_match(type="ATTITUDE")
-    assert first is not None and 9.0 <= first.time_boot_ms * 1e-3 < 12.0
+    fly = _fly(px4, log_dir, str(mission))
+    _, err = fly.communicate(timeout=240)
+    assert fly.returncode == 0, err[-3000:]
+    assert _summary(log_dir)["meta"]["outcome"] == "done"
+    first = mavutil.mavlink_connection(str(log_dir / "flight.tlog")).recv_match(type="ATTITUDE")
+    assert first is not None and first.time_boot_ms * 1e-3 >= reached
