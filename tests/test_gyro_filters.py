@@ -79,3 +79,18 @@ def test_the_gyro_filter_delays_the_rate_loops_answer_to_a_rate_change():
     jump = ((0.5, 0.0, 0.0), (0.0, 0.0, 0.0), 0.004)
     unfiltered_torque, filtered_torque = plain.update(*jump)[0], filtered.update(*jump)[0]
     assert unfiltered_torque < 0.0 and unfiltered_torque < filtered_torque < 0.4 * unfiltered_torque
+
+
+def test_a_new_cutoff_in_flight_restarts_the_filters_and_leaves_the_integrators_alone():
+    loop = RateController(Airframe(load_params("px4_sih")))
+    loop.set_filters(250.0, 40.0, 20.0)
+    for _ in range(50):
+        loop.update((0.2, 0.0, 0.0), (0.5, 0.0, 0.0), 0.004)
+    integral = list(loop.integral)
+    assert integral[0] > 0.0
+    loop.set_filters(250.0, 30.0, 20.0)
+    assert loop.integral == integral
+    settled, fresh = loop.update((0.6, 0.0, 0.0), (0.6, 0.0, 0.0), 0.004), RateController(loop.airframe)
+    fresh.set_filters(250.0, 0.0, 0.0)
+    fresh.control.integral = list(integral)  # the same integral, no filter: the torque of an unfiltered 0.6 rad/s
+    assert settled[0] == pytest.approx(fresh.update((0.6, 0.0, 0.0), (0.6, 0.0, 0.0), 0.004)[0], rel=1e-9)

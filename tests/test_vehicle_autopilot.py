@@ -230,6 +230,19 @@ def test_a_new_attitude_setpoint_reaches_the_rate_loop_one_control_period_later(
     assert ap.target_rates[0] > 0.5  # MC_ROLL_P 4 on a 0.2 rad error
 
 
+def test_after_a_switch_from_rates_to_attitude_the_rate_loop_first_flies_the_last_rates_setpoint():
+    v = vehicle("px4_sih")
+    ap = v.autopilot
+    hover = load_params("px4_sih").hover_thrust
+    ap.receive_setpoint(RatesSetpoint((0.0, 0.0, 0.0), 1.3 * hover))
+    ap.arm()
+    ap.set_mode(NavState.OFFBOARD)
+    fly_with(v, RatesSetpoint((0.0, 0.0, 0.0), 1.3 * hover), 1.0)
+    fly_with(v, RatesSetpoint((0.1, 0.0, 0.0), hover), 0.1)
+    v.tick(AttitudeSetpoint(frames.euler_to_quaternion(0.0, 0.0, 0.0), hover))
+    assert ap.target_rates == pytest.approx((0.1, 0.0, 0.0), abs=1e-9)
+
+
 def test_body_rate_setpoint_is_tracked():
     v = vehicle()
     ap = v.autopilot

@@ -221,12 +221,14 @@ class Autopilot(Commander):
         sp = self.setpoint
         if isinstance(sp, ActuatorSetpoint):
             self.rate_control.reset()
+            self._published_rates = None
             commands = tuple(min(1.0, max(0.0, u)) for u in sp.commands)
             self._last_thrust = float(sum(self.mixer.thrusts_from_commands(np.array(commands))))
             self.target_thrust = self._last_thrust
             return commands
         if isinstance(sp, RatesSetpoint):
             self._last_thrust = sp.thrust
+            self._published_rates = sp.body_rates  # what the rate loop flies first after a switch to attitude
             return self._rate_loop(dt, s, sp.body_rates, sp.thrust)
         if isinstance(sp, AttitudeSetpoint):
             yaw_rate = sp.body_rates[2] if math.isfinite(sp.body_rates[2]) else 0.0

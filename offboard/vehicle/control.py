@@ -85,6 +85,9 @@ class RateController:
         self.airframe = airframe
         self.control = RateControl()
         self.configure((0.15, 0.15, 0.2), (0.2, 0.2, 0.1), (0.003, 0.003, 0.0), (0.3, 0.3, 0.3))
+        self._previous: Vector3 | None = None
+        self._acceleration: Vector3 = (0.0, 0.0, 0.0)
+        self.reset()
         self._filter_settings: tuple[float, float, float] | None = None
         self.set_filters(sample_hz, 0.0, 30.0)
 
@@ -94,21 +97,23 @@ class RateController:
         self.control.integrator_limit = (x, y, z)
 
     def set_filters(self, sample_hz: float, gyro_cutoff_hz: float, dgyro_cutoff_hz: float) -> None:
-        """The gyro low-passes for samples at ``sample_hz`` (the rate loop's rate); the loop
-        restarts its filters (and integrators) only when a cutoff or the rate changed."""
+        """The gyro low-passes for samples at ``sample_hz`` (the rate loop's rate). A change of a
+        cutoff or the rate (a PARAM_SET in flight) restarts the filters on the next sample and
+        leaves the integrators alone, as PX4 does."""
         wanted = (sample_hz, gyro_cutoff_hz, dgyro_cutoff_hz)
         if self._filter_settings == wanted:
             return
         self._filter_settings = wanted
         self._gyro = LowPass2p(sample_hz, gyro_cutoff_hz)
         self._dgyro = LowPass2p(sample_hz, dgyro_cutoff_hz)
-        self.reset()
+        self._previous = None
+        self._acceleration = (0.0, 0.0, 0.0)
 
     def reset(self) -> None:
         self.control.reset_integral()
         self.control.set_saturation((False, False, False), (False, False, False))
-        self._previous: Vector3 | None = None
-        self._acceleration: Vector3 = (0.0, 0.0, 0.0)
+        self._previous = None
+        self._acceleration = (0.0, 0.0, 0.0)
 
     @property
     def integral(self) -> list[float]:
