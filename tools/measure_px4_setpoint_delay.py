@@ -35,6 +35,16 @@ PULSE = {"rates": 0.12, "attitude": 0.4}  # [s] of the pulse, then the opposite 
 SPACING = 1.0  # [s] between pulses
 ODOMETRY_ID = 331
 OFFBOARD_MAIN_MODE = 6
+CLIMB = 0.62  # normalised thrust of the 1.5 s climb before the pulses
+
+
+def hover_fraction() -> float:
+    """px4_sih's hover thrust as a fraction of its maximum (SET_ATTITUDE_TARGET's thrust)."""
+    from offboard.model.params import load_params
+    from offboard.model.thrust import normalized_from_collective
+
+    params = load_params("px4_sih")
+    return normalized_from_collective(params, params.hover_thrust)
 
 
 def crossings(times, values, start: float, level: float) -> list[float]:
@@ -91,7 +101,7 @@ def fly_px4(steps: int, rate: float, speed: float, mode: str) -> list[list[float
         t_phase = None
         starts: list[float] = []
         held_yaw = None
-        hover = 0.49  # SIH: 1 kg against 4 x 5 N
+        hover = hover_fraction()
         deadline = time.monotonic() + 120.0 / speed + 60.0
         while time.monotonic() < deadline:
             msg = conn.recv_match(type="ODOMETRY", blocking=True, timeout=5.0)
@@ -107,7 +117,7 @@ def fly_px4(steps: int, rate: float, speed: float, mode: str) -> list[list[float
                 command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
                 phase, t_phase = "climb", t
             elif phase == "climb":
-                thrust = 0.62
+                thrust = CLIMB
                 if t - t_phase > 1.5:
                     phase, t_phase = "hover", t
                     starts = [t + 1.0 + k * SPACING for k in range(steps)]
@@ -146,21 +156,22 @@ def fly_mock(steps: int, rate: float, mode: str) -> list[list[float]]:
     vehicle = SimulatedVehicle(params)
     autopilot = vehicle.autopilot
     full = params.max_collective_thrust
+    hover = hover_fraction()
     for _ in range(300):
         vehicle.tick(RatesSetpoint((0.0, 0.0, 0.0), 0.0))
     autopilot.set_mode(NavState.OFFBOARD)
     autopilot.arm()
     for _ in range(375):
-        vehicle.tick(RatesSetpoint((0.0, 0.0, 0.0), 0.62 * full))
+        vehicle.tick(RatesSetpoint((0.0, 0.0, 0.0), CLIMB * full))
     first = vehicle.t + 1.0
     starts = [first + k * SPACING for k in range(steps)]
     times, values = [], []
     while vehicle.t < starts[-1] + SPACING:
         value = pulse_rate(vehicle.t, starts, rate, mode)
         if mode == "rates":
-            setpoint = RatesSetpoint((value, 0.0, 0.0), 0.49 * full)
+            setpoint = RatesSetpoint((value, 0.0, 0.0), hover * full)
         else:
-            setpoint = AttitudeSetpoint(frames.euler_to_quaternion(value, 0.0, 0.0), 0.49 * full)
+            setpoint = AttitudeSetpoint(frames.euler_to_quaternion(value, 0.0, 0.0), hover * full)
         state = vehicle.tick(setpoint)
         times.append(state.t)
         values.append(state.p if mode == "rates" else state.roll)

@@ -85,11 +85,9 @@ class RateController:
         self.airframe = airframe
         self.control = RateControl()
         self.configure((0.15, 0.15, 0.2), (0.2, 0.2, 0.1), (0.003, 0.003, 0.0), (0.3, 0.3, 0.3))
-        self._previous: Vector3 | None = None
-        self._acceleration: Vector3 = (0.0, 0.0, 0.0)
-        self.reset()
         self._filter_settings: tuple[float, float, float] | None = None
         self.set_filters(sample_hz, 0.0, 30.0)
+        self.reset()
 
     def configure(self, p: Vector3, i: Vector3, d: Vector3, integrator_limit: Vector3 = (0.3, 0.3, 0.3)) -> None:
         self.control.set_pid_gains(p, i, d)
@@ -106,14 +104,17 @@ class RateController:
         self._filter_settings = wanted
         self._gyro = LowPass2p(sample_hz, gyro_cutoff_hz)
         self._dgyro = LowPass2p(sample_hz, dgyro_cutoff_hz)
-        self._previous = None
-        self._acceleration = (0.0, 0.0, 0.0)
+        self._restart_filters()
+
+    def _restart_filters(self) -> None:
+        # the next sample settles the gyro filter on itself and starts the D term's from rest
+        self._previous: Vector3 | None = None
+        self._acceleration: Vector3 = (0.0, 0.0, 0.0)
 
     def reset(self) -> None:
         self.control.reset_integral()
         self.control.set_saturation((False, False, False), (False, False, False))
-        self._previous = None
-        self._acceleration = (0.0, 0.0, 0.0)
+        self._restart_filters()
 
     @property
     def integral(self) -> list[float]:

@@ -39,8 +39,6 @@ class LowPass2p:
     is not smeared over the samples after it."""
 
     def __init__(self, sample_hz: float, cutoff_hz: float) -> None:
-        self.sample_hz = sample_hz
-        self.cutoff_hz = cutoff_hz
         self.b0, self.b1, self.b2, self.a1, self.a2 = butterworth2_coefficients(sample_hz, cutoff_hz)
         self.enabled = (self.b1, self.a1) != (0.0, 0.0)
         self.reset((0.0, 0.0, 0.0))
