@@ -68,3 +68,25 @@ print(later(1.0), four_times.py_func is four_times.__wrapped__)
 """
     )
     assert last == "2.0 True"
+
+
+def test_a_flight_skips_numbas_blas_probe_and_a_kernel_that_needs_blas_still_gets_it():
+    last = _run(
+        """
+import sys
+import numpy as np
+from offboard.missions import load_mission
+from offboard.model.jit import njit
+from offboard.sim import simulate
+
+log = simulate(load_mission("hover"), setpoint="torques")
+flew_without = log.meta["loop"] == "compiled" and "scipy.linalg" not in sys.modules
+
+@njit("float64(float64[::1], float64[::1])")
+def inner(a, b):
+    return np.dot(a, b)
+
+print(flew_without, inner(np.array([1.0, 2.0]), np.array([3.0, 4.0])), "scipy.linalg" in sys.modules)
+"""
+    )
+    assert last == "True 11.0 True"

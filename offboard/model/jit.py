@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import functools
 import importlib
+import importlib.abc
 import threading
 import types
 from collections.abc import Callable, Iterator
@@ -105,6 +106,7 @@ def _teach_numba() -> None:
     global _taught
     if _taught:
         return
+    _load_numba_without_the_blas_probe()
     from numba import typeof
     from numba.extending import typeof_impl
 
@@ -115,6 +117,44 @@ def _teach_numba() -> None:
         return type_of(kernel.compiled(), context)
 
     _taught = True
+
+
+class _RefusePackage(importlib.abc.MetaPathFinder):
+    """Refuses to import a package and its submodules (the parent is imported before its child)
+    in the thread that installed it; other threads import as ever."""
+
+    def __init__(self, package: str) -> None:
+        self.package = package
+        self.thread = threading.get_ident()
+
+    def find_spec(self, fullname: str, path: Any, target: Any = None) -> None:
+        if threading.get_ident() != self.thread:
+            return
+        if fullname == self.package or fullname.startswith(self.package + "."):
+            raise ImportError(f"{fullname} is not probed at numba's start-up")
+
+
+BLAS_PACKAGE = "scipy.linalg"  # numba's probe imports scipy.linalg.cython_blas
+
+
+def _load_numba_without_the_blas_probe() -> None:
+    """Import numba's array implementations with its BLAS probe refused.
+
+    At import ``numba.np.arraymath`` looks for BLAS by importing scipy.linalg, 0.05-0.18 s of a
+    flying command's start-up, only to choose how np.cov and np.corrcoef take inner products
+    (without it, a loop). No kernel here needs BLAS; one that called np.dot or np.linalg would
+    still get it, since numba imports scipy's BLAS again when it types such a call. Where
+    scipy.linalg is loaded already (a law's LQR gains), the probe finds it and nothing changes."""
+    import sys
+
+    if "numba.np.arraymath" in sys.modules or BLAS_PACKAGE in sys.modules:
+        return
+    refuse = _RefusePackage(BLAS_PACKAGE)
+    sys.meta_path.insert(0, refuse)
+    try:
+        importlib.import_module("numba.np.arraymath")
+    finally:
+        sys.meta_path.remove(refuse)
 
 
 @contextmanager
