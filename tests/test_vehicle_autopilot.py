@@ -254,6 +254,22 @@ def test_body_rate_setpoint_is_tracked():
     assert abs(state.r - 0.8) < 0.05 and abs(state.p) < 0.05
 
 
+def test_a_yaw_rate_the_allocation_gives_up_at_full_thrust_does_not_wind_the_yaw_integrator():
+    """PX4's allocator feedback: the rate integrators do not push further where the allocation
+    saturated. At full collective thrust the allocation gives yaw up first, so the yaw rate stays
+    at zero and its integrator at what the first period (before any feedback) put in."""
+    v = airborne()
+    ap = v.autopilot
+    spin = RatesSetpoint((0.0, 0.0, 4.0), collective_from_normalized(X500, 1.0))
+    ap.receive_setpoint(spin)
+    assert ap.set_mode(NavState.OFFBOARD).result is Result.ACCEPTED
+    state = fly_with(v, spin, 0.5)
+    assert abs(state.r) < 0.05
+    assert ap.rate_control.control.saturation_positive[2]
+    # unfed back, 0.5 s of a 4 rad/s error at MC_YAWRATE_I 0.1 would wind it to about 0.16
+    assert 0.0 < ap.rate_control.integral[2] < 0.01
+
+
 def test_actuator_setpoint_drives_the_motors_directly():
     v = vehicle()
     ap = v.autopilot

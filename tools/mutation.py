@@ -1,14 +1,16 @@
 """Mutation check of the flying code: flip each coupling sign, Euler-rate term and Lyapunov
-formula in turn and run the tests that should notice.
+formula, each piece of the mock vehicle's rate loop (PX4's gyro filters, the late rate setpoint,
+the allocator feedback) and each frame map of the MAVLink boundary in turn, and run the tests
+that should notice.
 
     .venv/bin/python tools/mutation.py [--list] [--only NAME,...] [--tests FILE,...]
 
-Each mutant is one textual change of the code the laws fly (``offboard/model/inversion.py``,
-the laws' channels, the PX4 library); it is applied to a copy of the package in a temporary
-directory (the worktree is never touched), the tests run there (``pytest -x``, stopping at the
-first failure) and the mutant is *killed* when a test fails. Prints one line per mutant and the
-total; exit status 1 if any mutant survives or does not apply (its original text is gone: the
-list must follow the code).
+Each mutant is one textual change of the code that flies (``offboard/model/inversion.py``,
+the laws' channels, the PX4 library, the mock's loops, ``frames``); it is applied to a copy of
+the package in a temporary directory (the worktree is never touched), the tests run there
+(``pytest -x``, stopping at the first failure) and the mutant is *killed* when a test fails.
+Prints one line per mutant and the total; exit status 1 if any mutant survives or does not
+apply (its original text is gone: the list must follow the code).
 """
 
 from __future__ import annotations
@@ -30,6 +32,11 @@ TESTS = (
     "tests/test_control_algebra.py",
     "tests/test_cascade_step.py",
     "tests/test_px4_cascade.py",
+    "tests/test_gyro_filters.py",
+    "tests/test_vehicle_autopilot.py",
+    "tests/test_frames.py",
+    "tests/test_link_setpoints.py",
+    "tests/test_link_telemetry.py",
 )
 
 
@@ -43,6 +50,9 @@ class Mutant:
 
 INVERSION = "offboard/model/inversion.py"
 CHANNELS = "offboard/control/channels.py"
+FILTERS = "offboard/control/px4_cascade/filters.py"
+VEHICLE_CONTROL = "offboard/vehicle/control.py"
+FRAMES = "offboard/model/frames.py"
 # kernels that compile in the code of other files: numba keys their caches on their own file
 EMBEDDING = ("offboard/control/cascade_step.py",)
 MUTANTS = [
@@ -156,6 +166,45 @@ MUTANTS = [
         "rate_x += 2.0 * (qx * qz + qw * qy) * yawspeed",
     ),
     Mutant("PX4 allocation scale", "offboard/control/px4_cascade/airframe.py", "/ (n / 2.0))", "/ n)"),
+    # the mock vehicle's rate loop behind PX4's gyro filters, a control period late
+    Mutant("gyro filter prewarp", FILTERS, "math.tan(math.pi * cutoff_hz", "math.tan(2.0 * math.pi * cutoff_hz"),
+    Mutant("gyro filter damping", FILTERS, "damping = math.sqrt(2.0) * warped", "damping = 2.0 * warped"),
+    Mutant("gyro filter skipped", VEHICLE_CONTROL, "filtered = self._gyro.apply(rates)", "filtered = rates"),
+    Mutant("D term unfiltered", VEHICLE_CONTROL, "self._acceleration = self._dgyro.apply(", "self._acceleration = ("),
+    Mutant(
+        "rate setpoint on time",
+        "offboard/vehicle/autopilot.py",
+        "rates = self._published_rates or self._attitude_rates",
+        "rates = self._attitude_rates",
+    ),
+    Mutant(
+        "allocation feedback sign",
+        "offboard/vehicle/autopilot.py",
+        "saturated((torque[0] - tx, torque[1] - ty, torque[2] - tz))",
+        "saturated((tx - torque[0], ty - torque[1], tz - torque[2]))",
+    ),
+    # the MAVLink boundary's frame conversions (ENU/FLU inside, NED/FRD on the wire)
+    Mutant("ENU->NED vector", FRAMES, "else (y, x, -z)", "else (x, y, -z)"),
+    Mutant("FLU->FRD vector", FRAMES, "else (x, -y, -z)", "else (x, y, -z)"),
+    Mutant(
+        "ENU->NED quaternion",
+        FRAMES,
+        "_Q_NED_FROM_ENU: Quaternion = (0.0, _HALF_SQRT2, _HALF_SQRT2, 0.0)",
+        "_Q_NED_FROM_ENU: Quaternion = (0.0, _HALF_SQRT2, -_HALF_SQRT2, 0.0)",
+    ),
+    Mutant(
+        "Euler ENU->NED pitch",
+        FRAMES,
+        'pi/2 - yaw (wrapped to [-pi, pi)).\n    """\n    return (roll, -pitch,',
+        'pi/2 - yaw (wrapped to [-pi, pi)).\n    """\n    return (roll, pitch,',
+    ),
+    Mutant("yaw rate ENU->NED", FRAMES, "return -rate", "return rate"),
+    Mutant(
+        "body rates FLU->FRD",
+        FRAMES,
+        'under a rotation)."""\n    return (p, -q, -r)',
+        'under a rotation)."""\n    return (p, q, -r)',
+    ),
 ]
 
 
