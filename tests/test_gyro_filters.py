@@ -9,10 +9,9 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from offboard.control.px4_cascade import Airframe
+from offboard.control.px4_cascade import Airframe, RateLoop
 from offboard.control.px4_cascade.filters import LowPass2p, butterworth2_coefficients
 from offboard.model.params import load_params
-from offboard.vehicle.control import RateController
 from offboard.vehicle.parameters import parameter_specs
 
 
@@ -71,7 +70,7 @@ def test_the_gyro_filter_delays_the_rate_loops_answer_to_a_rate_change():
     """With the gyro low-passed the P term sees a jump in the rate a few milliseconds late, so
     the torque right after it is smaller than without the filter."""
     airframe = Airframe(load_params("px4_sih"))
-    plain, filtered = RateController(airframe), RateController(airframe)
+    plain, filtered = RateLoop(airframe), RateLoop(airframe)
     plain.set_filters(250.0, 0.0, 0.0)
     filtered.set_filters(250.0, 40.0, 0.0)
     for loop in (plain, filtered):
@@ -82,7 +81,7 @@ def test_the_gyro_filter_delays_the_rate_loops_answer_to_a_rate_change():
 
 
 def test_a_new_cutoff_in_flight_restarts_the_filters_and_leaves_the_integrators_alone():
-    loop = RateController(Airframe(load_params("px4_sih")))
+    loop = RateLoop(Airframe(load_params("px4_sih")))
     loop.set_filters(250.0, 40.0, 20.0)
     for _ in range(50):
         loop.update((0.2, 0.0, 0.0), (0.5, 0.0, 0.0), 0.004)
@@ -90,7 +89,7 @@ def test_a_new_cutoff_in_flight_restarts_the_filters_and_leaves_the_integrators_
     assert integral[0] > 0.0
     loop.set_filters(250.0, 30.0, 20.0)
     assert loop.integral == integral
-    settled, fresh = loop.update((0.6, 0.0, 0.0), (0.6, 0.0, 0.0), 0.004), RateController(loop.airframe)
+    settled, fresh = loop.update((0.6, 0.0, 0.0), (0.6, 0.0, 0.0), 0.004), RateLoop(loop.airframe)
     fresh.set_filters(250.0, 0.0, 0.0)
     fresh.control.integral = list(integral)  # the same integral, no filter: the torque of an unfiltered 0.6 rad/s
     assert settled[0] == pytest.approx(fresh.update((0.6, 0.0, 0.0), (0.6, 0.0, 0.0), 0.004)[0], rel=1e-9)

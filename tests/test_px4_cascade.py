@@ -19,6 +19,7 @@ from offboard.control.px4_cascade import (
     constrain_xy,
     limit_tilt,
 )
+from offboard.errors import InputError
 from offboard.model import frames
 from offboard.model.params import load_params
 from offboard.model.state import State
@@ -351,6 +352,42 @@ def test_the_mock_and_the_baseline_fly_the_same_library():
     pilot.parameters.set("MC_ROLLRATE_P", 0.15)
     pilot._configure()
     assert pilot.rate_control.control.gain_p[0] == pytest.approx(law.rates.gain_p[0])
+
+
+def test_the_baseline_and_the_mock_filter_and_answer_the_rates_in_one_rate_loop():
+    """Configured alike (PX4 SITL's IMU_GYRO_CUTOFF 40 and IMU_DGYRO_CUTOFF 20 Hz, 250 Hz), the
+    baseline law's rate loop and the mock vehicle's give the same torque for the same rates."""
+    from offboard.vehicle.autopilot import Autopilot
+
+    sih = load_params("px4_sih")
+    pilot = Autopilot(sih)
+    law = make_controller("pid", sih, {"gyro_cutoff_hz": 40.0, "d_cutoff_hz": 20.0})
+    assert type(pilot.rate_control) is type(law.rate_loop)
+    target = (0.4, -0.2, 0.1)
+    for k in range(40):
+        rates = (0.3 * math.sin(0.3 * k), 0.1 * math.cos(0.2 * k), 0.05 * k / 40)
+        law.rate_loop.follow_sample_rate(0.004)
+        ours = law.rate_loop.update(rates, target, 0.004)
+        assert ours == pytest.approx(pilot.rate_control.update(rates, target, 0.004), rel=1e-12, abs=1e-15)
+
+
+def test_the_baselines_rate_filters_follow_the_step_and_ignore_its_jitter():
+    law = make_controller("pid", X500, {"d_cutoff_hz": 30.0})
+    loop = law.rate_loop
+    loop.update((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.004)
+    loop.update((0.1, 0.0, 0.0), (0.0, 0.0, 0.0), 0.004)
+    rest = loop._previous
+    loop.follow_sample_rate(0.0041)  # 244 Hz: within 10 % of 250, the filters keep their state
+    assert loop._previous == rest
+    loop.follow_sample_rate(0.01)  # 100 Hz: refitted and restarted
+    assert loop._filter_settings == (pytest.approx(100.0), 0.0, 30.0) and loop._previous is None
+
+
+def test_the_baselines_filter_cutoffs_are_validated_by_name():
+    with pytest.raises(InputError, match="d_cutoff_hz"):
+        make_controller("pid", X500, {"d_cutoff_hz": -1.0})
+    with pytest.raises(InputError, match="gyro_cutoff_hz"):
+        make_controller("pid", X500, {"gyro_cutoff_hz": float("nan")})
 
 
 @pytest.mark.slow

@@ -20,7 +20,11 @@ Gains are PX4's parameters by name (lower case), with PX4's meaning and PX4's de
   MC_YAW_WEIGHT 0.4, MC_ROLLRATE_MAX = MC_PITCHRATE_MAX 220 deg/s, MC_YAWRATE_MAX 200 deg/s.
 - mc_rate_control (``mc_rate_control_params.yaml``): MC_ROLLRATE_P/I/D = MC_PITCHRATE_P/I/D
   0.15 / 0.2 / 0.003, MC_YAWRATE_P/I/D 0.2 / 0.1 / 0.0, MC_*RATE_K 1, MC_*RATE_FF 0,
-  MC_RR/PR/YR_INT_LIM 0.3; the angular acceleration for D low-passed at IMU_DGYRO_CUTOFF 30 Hz.
+  MC_RR/PR/YR_INT_LIM 0.3; the angular acceleration for D low-passed at IMU_DGYRO_CUTOFF 30 Hz
+  by PX4's second-order filter (:class:`~offboard.control.px4_cascade.RateLoop`, the rate loop
+  the mock vehicle flies). The rates themselves are not filtered again by default
+  (``gyro_cutoff_hz`` 0): the rates a vehicle reports (PX4's ODOMETRY) are already low-passed
+  at its IMU_GYRO_CUTOFF.
 
 These are also the values PX4 SITL's SIH quadrotor runs with (read from the firmware), where
 PX4 has any: MC_ROLL_P 4.0, MC_YAW_P 2.8, MC_YAW_WEIGHT 0.4, MC_ROLLRATE_P/I/D 0.15/0.2/0.003,
@@ -46,7 +50,7 @@ from offboard.control.px4_cascade import (
     Airframe,
     AttitudeControl,
     PositionControl,
-    RateControl,
+    RateLoop,
     configure,
     filtered_derivative,
 )
@@ -58,6 +62,7 @@ if TYPE_CHECKING:
     from offboard.trajectory.base import ReferencePoint
 
 NAME = "pid"
+DEFAULT_SAMPLE_HZ = 250.0  # the rate loop's filters until the steps say otherwise (RateLoop.follow_sample_rate)
 
 
 class PidGains(Gains):
@@ -104,7 +109,10 @@ class PidGains(Gains):
     mc_rollrate_max: float = Field(math.radians(220.0), gt=0, description="[rad/s]")
     mc_pitchrate_max: float = Field(math.radians(220.0), gt=0, description="[rad/s]")
     mc_yawrate_max: float = Field(math.radians(200.0), gt=0, description="[rad/s]")
-    d_cutoff_hz: float = Field(30.0, gt=0, description="low-pass of the angular acceleration (IMU_DGYRO_CUTOFF)")
+    d_cutoff_hz: float = Field(
+        30.0, ge=0, description="low-pass of the angular acceleration (IMU_DGYRO_CUTOFF) [Hz]; 0: off"
+    )
+    gyro_cutoff_hz: float = Field(0.0, ge=0, description="low-pass of the rates (IMU_GYRO_CUTOFF) [Hz]; 0: off")
 
 
 class PX4Cascade:
@@ -121,24 +129,22 @@ class PX4Cascade:
         self.mixer = self.airframe.mixer
         self.position = PositionControl()
         self.attitude = AttitudeControl()
-        self.rates = RateControl()
+        self.rate_loop = RateLoop(self.airframe)
+        self.rates = self.rate_loop.control
         values = {name.upper(): value for name, value in g.model_dump().items()}
         values["MPC_THR_HOVER"] = g.mpc_thr_hover or self.airframe.hover_thrust
         configure(values, self.position, self.attitude, self.rates)
+        self.rate_loop.set_filters(DEFAULT_SAMPLE_HZ, g.gyro_cutoff_hz, g.d_cutoff_hz)
         self.velocity_tau = 1.0 / (2.0 * math.pi * g.mpc_veld_lp)
-        self.rate_tau = 1.0 / (2.0 * math.pi * g.d_cutoff_hz)
         self.clock = StepClock()
         self.reset()
 
     def reset(self) -> None:
         self.clock.reset()
         self.position.reset()
-        self.rates.reset_integral()
-        self.rates.set_saturation((False, False, False), (False, False, False))
+        self.rate_loop.reset()
         self.last_velocity: Sequence[float] | None = None
-        self.last_rates: Sequence[float] | None = None
         self.velocity_derivative: Sequence[float] = (0.0, 0.0, 0.0)
-        self.angular_acceleration: Sequence[float] = (0.0, 0.0, 0.0)
 
     def update(self, t: float, state: State, reference: ReferencePoint) -> Command:
         dt = self.clock.tick(t)
@@ -147,11 +153,7 @@ class PX4Cascade:
         self.velocity_derivative = filtered_derivative(
             velocity, self.last_velocity, self.velocity_derivative, dt, self.velocity_tau
         )
-        self.angular_acceleration = filtered_derivative(
-            rates, self.last_rates, self.angular_acceleration, dt, self.rate_tau
-        )
         self.last_velocity = velocity
-        self.last_rates = rates
         position = self.position
         position.update(
             (state.x, state.y, state.z),
@@ -166,15 +168,11 @@ class PX4Cascade:
         self.attitude.set_attitude_setpoint(attitude_sp, reference.yaw_rate)
         q = euler_to_quaternion(state.roll, state.pitch, state.yaw)
         rate_sp = self.attitude.update(q)
-        torque = self.rates.update(rates, rate_sp, self.angular_acceleration, dt)
+        self.rate_loop.follow_sample_rate(dt)
+        tx, ty, tz = self.rate_loop.update(rates, rate_sp, dt)
         thrust = self.airframe.thrust(collective)
-        tx, ty, tz = self.airframe.torque(torque)
-        achieved = self.mixer.feasible_wrench(thrust, tx, ty, tz)
+        achieved = self.rate_loop.allocate(thrust, (tx, ty, tz))
         given = (thrust - achieved.thrust, tx - achieved.torque_x, ty - achieved.torque_y, tz - achieved.torque_z)
-        # the allocation's saturation stops the rate integrators pushing further (PX4's allocator feedback)
-        self.rates.set_saturation(
-            (given[1] > 0.0, given[2] > 0.0, given[3] > 0.0), (given[1] < 0.0, given[2] < 0.0, given[3] < 0.0)
-        )
         # labelled error norms: position, velocity (against the velocity setpoint), attitude
         # (rotation angle to the attitude setpoint, 2 |q_e,xyz|), body rates
         px, py, pz = reference.position

@@ -299,7 +299,5 @@ class Autopilot(Commander):
         if not (math.isfinite(thrust) and all(map(math.isfinite, torque))):
             self.rate_control.saturated((math.inf, math.inf, math.inf))
             return (0.0,) * self.rotor_count  # a diverged loop stops the motors, never raises
-        _, tx, ty, tz, _ = self.mixer.feasible_wrench(thrust, *torque)
-        # the allocation's saturation: the rate integrators do not push further (PX4's allocator feedback)
-        self.rate_control.saturated((torque[0] - tx, torque[1] - ty, torque[2] - tz))
+        self.rate_control.allocate(thrust, torque)
         return tuple(self.mixer.feasible_commands.tolist())

@@ -8,13 +8,13 @@ from collections import deque
 
 from offboard import mixers
 from offboard.control import px4_cascade
-from offboard.control.px4_cascade import Airframe
+from offboard.control.px4_cascade import Airframe, RateLoop
 from offboard.model.jit import load_kernels
 from offboard.model.params import VehicleParams
 from offboard.model.state import State
 from offboard.model.thrust import collective_from_normalized
 from offboard.vehicle.autopilot_types import ARMING_FORBIDDEN, SENSORS, Event, LandedState, SystemStatus
-from offboard.vehicle.control import AttitudeController, PositionController, RateController
+from offboard.vehicle.control import AttitudeController, PositionController
 from offboard.vehicle.modes import NavState
 from offboard.vehicle.parameters import Parameters, parameter_specs
 from offboard.vehicle.setpoints import NAN3, Setpoint
@@ -41,7 +41,7 @@ class AutopilotBase:
         self.airframe = Airframe(params, self.mixer)
         self.position_control = PositionController(self.airframe)
         self.attitude_control = AttitudeController()
-        self.rate_control = RateController(self.airframe, control_rate_hz)
+        self.rate_control = RateLoop(self.airframe, control_rate_hz)
         self.control_rate_hz = control_rate_hz
         self._parameters_version = -1
         self._configure()

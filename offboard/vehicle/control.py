@@ -4,14 +4,14 @@ fitted to one vehicle, on floats, ENU/FLU (pure, deterministic; the caller passe
     position P -> velocity PID -> thrust vector (tilt-limited, vertical priority)
         -> attitude (body z along the thrust, heading from the yaw setpoint)
     attitude: quaternion P, tilt first, yaw weighted by MC_YAW_WEIGHT
-    rate PID -> normalised torque -> body torque [N m] (PX4's allocation scaling)
-    -> allocation (mixers/) -> normalised motor commands.
+    rate PID behind PX4's gyro filters -> normalised torque -> body torque [N m] (PX4's
+    allocation scaling) -> allocation (mixers/) -> normalised motor commands
+    (:class:`~offboard.control.px4_cascade.RateLoop`, which the ``pid`` baseline flies too).
 
 The same library flies the ``pid`` baseline law; here it meets the vehicle: normalised thrust
 and torque become newtons and newton metres (:class:`~offboard.control.px4_cascade.Airframe`),
-the derivatives PX4's loops use (velocity derivative, angular acceleration) are estimated
-from the state as PX4 filters them, and the allocation's saturation feeds the rate
-integrators' anti-windup.
+and the velocity derivative of the position loop's D term is estimated from the state as PX4
+filters it.
 """
 
 from __future__ import annotations
@@ -22,11 +22,9 @@ from offboard.control.px4_cascade import (
     Airframe,
     AttitudeControl,
     PositionControl,
-    RateControl,
     body_z_to_attitude,
     filtered_derivative,
 )
-from offboard.control.px4_cascade.filters import LowPass2p
 from offboard.model import frames
 
 Vector3 = tuple[float, float, float]
@@ -71,71 +69,6 @@ class AttitudeController:
     def update(self, q: Quaternion, q_target: Quaternion, yaw_rate_ff: float = 0.0) -> Vector3:
         self.control.set_attitude_setpoint(q_target, yaw_rate_ff)
         return self.control.update(q)
-
-
-class RateController:
-    """Body-rate PID (PX4's RateControl, normalised torque) -> body torque [N m] of this
-    vehicle, behind PX4's gyro filtering (:mod:`~offboard.control.px4_cascade.filters`): the
-    PID sees the rates low-passed at IMU_GYRO_CUTOFF, its D term the rates' finite difference
-    low-passed at IMU_DGYRO_CUTOFF (``set_filters``; a cutoff of 0 turns a filter off, as in
-    PX4). ``saturation`` (positive and negative flags per axis, from the allocation) stops the
-    integrators pushing further, as PX4's allocator feedback does."""
-
-    def __init__(self, airframe: Airframe, sample_hz: float = 250.0) -> None:
-        self.airframe = airframe
-        self.control = RateControl()
-        self.configure((0.15, 0.15, 0.2), (0.2, 0.2, 0.1), (0.003, 0.003, 0.0), (0.3, 0.3, 0.3))
-        self._filter_settings: tuple[float, float, float] | None = None
-        self.set_filters(sample_hz, 0.0, 30.0)
-        self.reset()
-
-    def configure(self, p: Vector3, i: Vector3, d: Vector3, integrator_limit: Vector3 = (0.3, 0.3, 0.3)) -> None:
-        self.control.set_pid_gains(p, i, d)
-        x, y, z = integrator_limit
-        self.control.integrator_limit = (x, y, z)
-
-    def set_filters(self, sample_hz: float, gyro_cutoff_hz: float, dgyro_cutoff_hz: float) -> None:
-        """The gyro low-passes for samples at ``sample_hz`` (the rate loop's rate). A change of a
-        cutoff or the rate (a PARAM_SET in flight) restarts the filters on the next sample and
-        leaves the integrators alone, as PX4 does."""
-        wanted = (sample_hz, gyro_cutoff_hz, dgyro_cutoff_hz)
-        if self._filter_settings == wanted:
-            return
-        self._filter_settings = wanted
-        self._gyro = LowPass2p(sample_hz, gyro_cutoff_hz)
-        self._dgyro = LowPass2p(sample_hz, dgyro_cutoff_hz)
-        self._restart_filters()
-
-    def _restart_filters(self) -> None:
-        # the next sample settles the gyro filter on itself and starts the D term's from rest
-        self._previous: Vector3 | None = None
-        self._acceleration: Vector3 = (0.0, 0.0, 0.0)
-
-    def reset(self) -> None:
-        self.control.reset_integral()
-        self.control.set_saturation((False, False, False), (False, False, False))
-        self._restart_filters()
-
-    @property
-    def integral(self) -> list[float]:
-        return self.control.integral
-
-    def update(self, rates: Vector3, target: Vector3, dt: float, landed: bool = False) -> Vector3:
-        previous = self._previous
-        if previous is None:
-            self._gyro.reset(rates)
-            self._dgyro.reset((0.0, 0.0, 0.0))
-        elif dt > 0.0:
-            self._acceleration = self._dgyro.apply(
-                ((rates[0] - previous[0]) / dt, (rates[1] - previous[1]) / dt, (rates[2] - previous[2]) / dt)
-            )
-        self._previous = rates
-        filtered = self._gyro.apply(rates)
-        return self.airframe.torque(self.control.update(filtered, target, self._acceleration, dt, landed))
-
-    def saturated(self, given_up: tuple[float, float, float]) -> None:
-        """The allocation gave up ``given_up`` (requested - achieved torque per axis [N m])."""
-        self.control.set_saturation(tuple(v > 0.0 for v in given_up), tuple(v < 0.0 for v in given_up))
 
 
 class PositionController:

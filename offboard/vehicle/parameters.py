@@ -90,7 +90,7 @@ def px4_default_gains() -> dict[str, float]:
 
 def gyro_filter_defaults(params: VehicleParams) -> dict[str, float]:
     """The cutoffs [Hz] of the gyro low-passes in front of the rate loop
-    (:class:`~offboard.vehicle.control.RateController`). An airframe flying PX4's own gains gets
+    (:class:`~offboard.control.px4_cascade.RateLoop`). An airframe flying PX4's own gains gets
     what PX4 SITL's SIH quadrotor reports (IMU_GYRO_CUTOFF 40, IMU_DGYRO_CUTOFF 20); the derived
     gains were sized for the motor lag and the control period alone, so their gyro filter is
     off (0, as in PX4) and the D term's low-pass is PX4's documented default, 30 Hz."""

@@ -11,6 +11,7 @@ fly this one library.
         -> attitude (body z along the thrust, heading from the yaw setpoint)
     quaternion attitude P (tilt first, yaw weighted by MC_YAW_WEIGHT, gain compensated)
     rate PID with anti-windup -> normalised torque
+    (RateLoop: behind the gyro filters, scaled to the airframe, its allocation fed back)
 
 One meaning per parameter name, PX4's: the position controller's output is a *normalised*
 thrust vector (``MPC_THR_HOVER`` gives one g, ``MPC_THR_MIN``/``MAX`` bound it), the rate
@@ -38,6 +39,7 @@ from offboard.control.px4_cascade.control_math import (
 )
 from offboard.control.px4_cascade.position import PositionControl, position_control
 from offboard.control.px4_cascade.rate import RateControl
+from offboard.control.px4_cascade.rate_loop import RateLoop
 
 __all__ = [
     "NAN",
@@ -46,6 +48,7 @@ __all__ = [
     "AttitudeControl",
     "PositionControl",
     "RateControl",
+    "RateLoop",
     "attitude_control",
     "body_z_to_attitude",
     "configure",
