@@ -51,7 +51,7 @@ class Mutant:
 INVERSION = "offboard/model/inversion.py"
 CHANNELS = "offboard/control/channels.py"
 FILTERS = "offboard/control/px4_cascade/filters.py"
-VEHICLE_CONTROL = "offboard/vehicle/control.py"
+RATE_LOOP = "offboard/control/px4_cascade/rate_loop.py"
 FRAMES = "offboard/model/frames.py"
 # kernels that compile in the code of other files: numba keys their caches on their own file
 EMBEDDING = ("offboard/control/cascade_step.py",)
@@ -169,8 +169,8 @@ MUTANTS = [
     # the mock vehicle's rate loop behind PX4's gyro filters, a control period late
     Mutant("gyro filter prewarp", FILTERS, "math.tan(math.pi * cutoff_hz", "math.tan(2.0 * math.pi * cutoff_hz"),
     Mutant("gyro filter damping", FILTERS, "damping = math.sqrt(2.0) * warped", "damping = 2.0 * warped"),
-    Mutant("gyro filter skipped", VEHICLE_CONTROL, "filtered = self._gyro.apply(rates)", "filtered = rates"),
-    Mutant("D term unfiltered", VEHICLE_CONTROL, "self._acceleration = self._dgyro.apply(", "self._acceleration = ("),
+    Mutant("gyro filter skipped", RATE_LOOP, "filtered = self._gyro.apply(rates)", "filtered = rates"),
+    Mutant("D term unfiltered", RATE_LOOP, "self._acceleration = self._dgyro.apply(", "self._acceleration = ("),
     Mutant(
         "rate setpoint on time",
         "offboard/vehicle/autopilot.py",
@@ -179,9 +179,9 @@ MUTANTS = [
     ),
     Mutant(
         "allocation feedback sign",
-        "offboard/vehicle/autopilot.py",
-        "saturated((torque[0] - tx, torque[1] - ty, torque[2] - tz))",
-        "saturated((tx - torque[0], ty - torque[1], tz - torque[2]))",
+        RATE_LOOP,
+        "saturated((tx - achieved.torque_x, ty - achieved.torque_y, tz - achieved.torque_z))",
+        "saturated((achieved.torque_x - tx, achieved.torque_y - ty, achieved.torque_z - tz))",
     ),
     # the MAVLink boundary's frame conversions (ENU/FLU inside, NED/FRD on the wire)
     Mutant("ENU->NED vector", FRAMES, "else (y, x, -z)", "else (x, y, -z)"),
