@@ -235,6 +235,18 @@ def test_lqr_rejects_bad_weights():
         lqr([[0.0, 1.0]], [[1.0]], [[1.0]], [[1.0]])
 
 
+def test_gains_take_numbers_lists_bools_and_names_and_refuse_an_infinity_given_in_code():
+    assert make_controller("feedback_linearization", X500, {"x": {"q": [30, 1000.0, 4]}}).gains.x.q == (
+        30.0,
+        1000.0,
+        4.0,
+    )
+    assert make_controller("pid", X500, {"mpc_acc_decouple": False, "mc_roll_p": 5}).gains.mc_roll_p == 5.0
+    assert make_controller("backstepping", X500, {"form": "paper"}).gains.form == "paper"
+    with pytest.raises(InputError, match="gain 'x.k1': Input should be a finite number"):
+        make_controller("backstepping", X500, {"x": {"k1": math.inf}})
+
+
 def test_feedback_linearization_q_and_r_change_the_gains():
     soft = make_controller("feedback_linearization", X500)
     stiff = make_controller("feedback_linearization", X500, {"x": {"q": [30.0, 1000.0, 4.0]}})

@@ -77,7 +77,17 @@ def _refused(capsys, tmp_path, path, command: str = "check") -> str:
         ),
         ("gains: {z: {k1: .nan}}\n" + HOVER, "gains: Value error, z.k1: expected a finite number"),
         ("gains: {nope: 1}\n" + HOVER, "gains: controller 'backstepping': invalid gains; gain 'nope': unknown gain"),
+        # a quoted number would slip past the checks made on numbers (k1 "inf" once crashed check)
+        ("gains: {x: {k1: 'inf'}}\n" + HOVER, "invalid gains; gain 'x.k1': expected a number (got 'inf')"),
+        ("gains: {z: {k2: '1e9'}}\n" + HOVER, "invalid gains; gain 'z.k2': expected a number (got '1e9')"),
+        ("gains: {roll: {lam: true}}\n" + HOVER, "gain 'roll.lam': expected a number (got True)"),
+        (
+            "controller: feedback_linearization\ngains: {x: {q: [30, '1000', 4]}}\n" + HOVER,
+            "gain 'x.q': expected numbers (got '1000')",
+        ),
         ("name: ../../etc\n" + HOVER, "name: String should match pattern"),
+        ("wind: {velocity: ['3', 0, 0]}\n" + HOVER, "wind: velocity: expected numbers, got '3'"),
+        ("wind: {drag_area: true}\n" + HOVER, "wind: drag_area: expected a number, got True"),
     ],
 )
 def test_bad_numbers_are_refused_by_key_in_check_and_fly(tmp_path, capsys, text, key):
@@ -91,6 +101,8 @@ def _vehicle(tmp_path, **changes) -> str:
     for key, value in changes.items():
         if key == "rotors_at_origin":
             data["rotors"] = [{**r, "x": 0.0, "y": 0.0} for r in data["rotors"]]
+        elif key == "first_spin":
+            data["rotors"][0]["spin"] = value
         elif key.startswith("thrust."):
             data["thrust"][key.split(".", 1)[1]] = value
         else:
@@ -114,6 +126,7 @@ def _vehicle(tmp_path, **changes) -> str:
         ({"mass": math.inf}, "v.yaml: mass: Input should be a finite number"),
         ({"motor_tau_up": 1e-9}, "v.yaml: motor_tau_up: Input should be greater than or equal to 0.001"),
         ({"moment_constant": 1e-7}, "v.yaml: rotors: the rotor layout is nearly singular"),
+        ({"first_spin": True}, "v.yaml: rotors[0]: spin: expected a number, got True"),  # True == 1 in Python
     ],
 )
 def test_bad_vehicle_files_are_refused_by_key(tmp_path, capsys, changes, key):

@@ -184,10 +184,13 @@ values = st.one_of(
 
 def mutations(original) -> st.SearchStrategy:
     """What may happen to a field holding ``original`` (None: the field is absent):
-    ``("set", value)``, ``("scale", factor)`` for numbers, ``("delete",)``, ``("rename",)``."""
+    ``("set", value)``, ``("scale", factor)`` and ``("quote", text or bool)`` for numbers (a
+    number written as text, as ``true`` or as a quoted hostile number, which must never load),
+    ``("delete",)``, ``("rename",)``."""
     options = [st.tuples(st.just("set"), values)]
     if isinstance(original, (int, float)) and not isinstance(original, bool):
         options.append(st.tuples(st.just("scale"), st.sampled_from(SCALES)))
+        options.append(st.tuples(st.just("quote"), st.sampled_from((repr(original), "inf", "1e9", "nan", True))))
     if original is not None:
         options.append(st.tuples(st.just("delete")))
         options.append(st.tuples(st.just("rename")))
@@ -210,6 +213,8 @@ def apply_mutation(data: dict, path: tuple, mutation: tuple) -> dict:
             parent[key] = mutation[1]
     elif action == "scale":
         parent[key] = parent[key] * mutation[1]
+    elif action == "quote":
+        parent[key] = mutation[1]
     elif action == "delete":
         del parent[key]
     elif action == "rename":
@@ -231,7 +236,7 @@ def describe_mutation(path: tuple, mutation: tuple) -> str:
 # ---------------------------------------------------------------------------- running
 @dataclass
 class Outcome:
-    status: str  # loaded | refused | traceback | hang | bad-message | inconsistent
+    status: str  # loaded | refused | traceback | hang | bad-message | inconsistent | number-as-text
     detail: str = ""
 
 
@@ -332,6 +337,8 @@ def run_mutant(source: Source, path: tuple, mutation: tuple, directory: Path, ti
                     _prepare_fly(mission_path, log_dir)
                 except Exception as error:  # classified, not hidden
                     return Outcome("inconsistent", f"check accepted, fly refused: {error}")
+                if mutation[0] == "quote":
+                    return Outcome("number-as-text", f"a number given as {mutation[1]!r} loaded")
                 return Outcome("loaded")
             if code != 2:
                 return Outcome("traceback", f"check exited {code}: {err[:300]}")
@@ -407,7 +414,7 @@ def main(argv: list[str] | None = None) -> int:
         f"({time.perf_counter() - started:.1f} s; per mutant median {1e3 * durations[len(durations) // 2]:.0f} ms, "
         f"max {1e3 * durations[-1]:.0f} ms)"
     )
-    for status in ("loaded", "refused", "traceback", "hang", "bad-message", "inconsistent"):
+    for status in ("loaded", "refused", "traceback", "hang", "bad-message", "inconsistent", "number-as-text"):
         print(f"  {status:<13s} {counts.get(status, 0)}")
     for where, mutation, detail in failures[: args.show]:
         print(f"\n{where}: {mutation}\n{detail}")

@@ -48,7 +48,9 @@ class BacksteppingChannelGains(Gains):
     k2: float = Field(gt=0, description="virtual-velocity error gain [1/s]")
     lam: float = Field(ge=0, description="integral gain (the paper's c) [1/s^2]")
     integral_limit: float = Field(gt=0, description="bound on |int e dt| (anti-windup) [unit s]")
-    max_rate: float = Field(math.inf, gt=0, description="bound on the virtual velocity correction [unit/s]")
+    max_rate: float = Field(
+        math.inf, gt=0, allow_inf_nan=True, description="bound on the virtual velocity correction [unit/s]"
+    )
 
 
 def _channel(k1: float, k2: float, lam: float, limit: float, max_rate: float = math.inf) -> Any:

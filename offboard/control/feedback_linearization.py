@@ -62,7 +62,10 @@ class LqiWeights(Gains):
     r: float = Field(gt=0, description="R, the weight of the channel's v")
     integral_limit: float = Field(gt=0, description="bound on |int e dt| (anti-windup) [unit s]")
     max_rate: float = Field(
-        math.inf, gt=0, description="bound on (k_i xi + k_p e)/k_d, the virtual velocity correction [unit/s]"
+        math.inf,
+        gt=0,
+        allow_inf_nan=True,
+        description="bound on (k_i xi + k_p e)/k_d, the virtual velocity correction [unit/s]",
     )
 
     @field_validator("q")

@@ -5,17 +5,20 @@ from __future__ import annotations
 
 from typing import Any, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import ConfigDict, Field, ValidationError
 
 from offboard.errors import InputError
+from offboard.input_numbers import NUMBER_EXPECTED, NumbersOnly
 
 MAX_FEEDFORWARD_LEAD = 0.5  # [s] beyond this a Taylor lead of the reference is no longer a small correction
 
 
-class Gains(BaseModel):
-    """Base of every law's gains: unknown keys are errors, values are validated."""
+class Gains(NumbersOnly):
+    """Base of every law's gains: unknown keys are errors, values are validated; a number is
+    never read from text or a bool (:class:`~offboard.input_numbers.NumbersOnly`), nor is it an
+    infinity or NaN unless its field says so."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 GainsT = TypeVar("GainsT", bound=Gains)
@@ -67,6 +70,10 @@ def validate_gains(
             where = ".".join(str(part) for part in item["loc"]) or "(top level)"
             if item["type"] == "extra_forbidden":
                 lines.append(f"  gain {where!r}: unknown gain (known: {known})")
+            elif item["type"] == NUMBER_EXPECTED:  # found by the model's check, which names the gain
+                context = item.get("ctx", {})
+                where = ".".join(str(part) for part in (*item["loc"], context["field"]))
+                lines.append(f"  gain {where!r}: expected {context['what']} (got {context['got']})")
             else:
                 lines.append(f"  gain {where!r}: {item['msg']} (got {item['input']!r})")
         raise InputError("\n".join(lines)) from None

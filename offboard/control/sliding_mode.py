@@ -46,7 +46,9 @@ class SlidingChannelGains(Gains):
     q: float = Field(gt=0, description="proportional reaching gain Q [1/s]")
     k: float = Field(ge=0, description="switching gain K [unit/s^2]")
     boundary: float = Field(gt=0, description="boundary layer width of s (saturation, tanh) [unit/s]")
-    max_rate: float = Field(math.inf, gt=0, description="bound on c e, the surface's velocity term [unit/s]")
+    max_rate: float = Field(
+        math.inf, gt=0, allow_inf_nan=True, description="bound on c e, the surface's velocity term [unit/s]"
+    )
 
 
 def _channel(c: float, q: float, k: float, boundary: float, max_rate: float = math.inf) -> Any:

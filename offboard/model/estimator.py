@@ -44,9 +44,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import ConfigDict, Field
 
 from offboard.errors import InputError
+from offboard.input_numbers import NumbersOnly
 from offboard.model.frames import euler_to_quaternion
 from offboard.model.state import State
 
@@ -58,7 +59,7 @@ GROUND_HEIGHT = 0.02  # m
 REST_SPEED = 0.1  # m/s
 
 
-class EstimatorParams(BaseModel):
+class EstimatorParams(NumbersOnly):
     """An estimator's output errors (a vehicle preset's ``estimator`` section)."""
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)

@@ -17,10 +17,11 @@ from functools import cached_property
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import ConfigDict, Field, ValidationError, model_validator
 
 from offboard.errors import InputError
 from offboard.input_file import is_file, join_key_path, load_yaml, quote, shorten
+from offboard.input_numbers import NumbersOnly
 from offboard.model.estimator import EstimatorParams
 
 PRESET_DIR = Path(__file__).with_name("presets")
@@ -64,7 +65,7 @@ Damping = Annotated[float, _number(ge=0, le=100.0)]
 RateLoopTimeConstant = Annotated[float, _number(ge=0.001, le=2.0)]
 
 
-class _Strict(BaseModel):
+class _Strict(NumbersOnly):  # also a Literal of numbers (a rotor's spin) refuses a bool
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 

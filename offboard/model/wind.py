@@ -32,8 +32,9 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import ConfigDict, Field, field_validator
 
+from offboard.input_numbers import NumbersOnly
 from offboard.model.jit import njit
 
 if TYPE_CHECKING:
@@ -80,7 +81,7 @@ else:
     TurbulenceLevel = Literal[TURBULENCE_LEVELS]
 
 
-class WindSpec(BaseModel):
+class WindSpec(NumbersOnly):
     """A mission's ``wind`` section (and ``--wind``/``--turbulence``)."""
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
