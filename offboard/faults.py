@@ -39,8 +39,9 @@ import random
 from collections.abc import Sequence
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import ConfigDict, Field
 
+from offboard.input_numbers import NumbersOnly, relocated
 from offboard.model.params import VehicleParams
 from offboard.model.thrust import command_from_rotor_thrust, rotor_thrust_from_command
 
@@ -58,7 +59,7 @@ Seconds = Annotated[float, _bounded(0.0, MAX_FAULT_TIME)]
 Duration = Annotated[float, _bounded(0.0, MAX_FAULT_TIME, low_open=True)]
 
 
-class _Strict(BaseModel):
+class _Strict(NumbersOnly):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
@@ -218,7 +219,7 @@ def fault_spec_from_mapping(data: object, origin: str = "faults") -> FaultSpec:
         return FaultSpec.model_validate(data)
     except ValidationError as error:
         problems = []
-        for item in error.errors():
+        for item in map(relocated, error.errors()):
             where = ".".join(str(part) for part in item["loc"]) or "(top level)"
             message = "unknown key" if item["type"] == "extra_forbidden" else item["msg"]
             if item["type"] not in ("missing", "extra_forbidden") and not isinstance(item.get("input"), (dict, list)):

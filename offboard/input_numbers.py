@@ -37,10 +37,11 @@ class NumbersOnly(BaseModel):
             several = isinstance(value, (list, tuple))
             for item in value if several else (value,):
                 if isinstance(item, str) or (isinstance(item, bool) and not takes_bools):
+                    what = "numbers" if several else "a number"
                     raise PydanticCustomError(
                         NUMBER_EXPECTED,
                         "{field}: expected {what}, got {got}",
-                        {"field": name, "what": "numbers" if several else "a number", "got": repr(item)},
+                        {"field": name, "what": what, "got": item},
                     )
         return data
 
@@ -57,3 +58,18 @@ def admits(annotation: Any, kind: type) -> bool:
 def takes_numbers(annotation: Any) -> bool:
     """Whether a field of ``annotation`` takes numbers and no text."""
     return (admits(annotation, float) or admits(annotation, int)) and not admits(annotation, str)
+
+
+def relocated(item: Any) -> Any:
+    """A pydantic error item (``ValidationError.errors()``) as if the field had raised it: for
+    this module's check the field's name joins the location, the message is what was expected
+    and the input is the offending value; any other item as it is."""
+    if item.get("type") != NUMBER_EXPECTED:
+        return item
+    context = item.get("ctx") or {}
+    return {
+        **item,
+        "loc": (*item["loc"], context.get("field", "?")),
+        "msg": f"expected {context.get('what', 'a number')}",
+        "input": context.get("got"),
+    }

@@ -69,8 +69,8 @@ def test_draws_are_seeded_and_independent_of_the_batch_size():
         ({"wind_speed": {"kind": "gamma", "shape": 2.0}}, "wind_speed"),
         ({"estimator": "px4_ekf3"}, "estimator: Value error, estimator 'px4_ekf3': expected ideal, px4_sih"),
         ({"estimator": "no/such/estimator.yaml"}, "estimator: Value error, estimator 'no/such/estimator.yaml'"),
-        ({"mass": {"kind": "uniform", "low": "0.9", "high": 1.1}}, "mass.uniform: low: expected a number, got '0.9'"),
-        ({"latency": {"kind": "uniform", "low": 0.0, "high": True}}, "latency.uniform: high: expected a number"),
+        ({"mass": {"kind": "uniform", "low": "0.9", "high": 1.1}}, "mass.uniform.low: expected a number (got '0.9')"),
+        ({"latency": {"kind": "uniform", "low": 0.0, "high": True}}, "latency.uniform.high: expected a number"),
     ],
 )
 def test_config_errors_name_the_field(section, named):

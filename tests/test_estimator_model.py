@@ -132,7 +132,7 @@ def test_the_px4_sih_preset_carries_its_measured_section_and_bad_files_are_refus
     with pytest.raises(InputError, match="position_noise_xy"):
         load_estimator(str(bad))
     bad.write_text("estimator: {source: x, position_noise_xy: '1e9'}\n")  # a quoted number is no number
-    with pytest.raises(InputError, match="position_noise_xy: expected a number, got '1e9'"):
+    with pytest.raises(InputError, match="position_noise_xy: expected a number"):
         load_estimator(str(bad))
     bad.write_text("estimator: {source: x, output_rate_hz: 0}\n")
     with pytest.raises(InputError, match="output_rate_hz"):

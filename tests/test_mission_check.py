@@ -86,8 +86,8 @@ def _refused(capsys, tmp_path, path, command: str = "check") -> str:
             "gain 'x.q': expected numbers (got '1000')",
         ),
         ("name: ../../etc\n" + HOVER, "name: String should match pattern"),
-        ("wind: {velocity: ['3', 0, 0]}\n" + HOVER, "wind: velocity: expected numbers, got '3'"),
-        ("wind: {drag_area: true}\n" + HOVER, "wind: drag_area: expected a number, got True"),
+        ("wind: {velocity: ['3', 0, 0]}\n" + HOVER, "wind.velocity: expected numbers (got '3')"),
+        ("wind: {drag_area: true}\n" + HOVER, "wind.drag_area: expected a number (got True)"),
     ],
 )
 def test_bad_numbers_are_refused_by_key_in_check_and_fly(tmp_path, capsys, text, key):
@@ -126,7 +126,7 @@ def _vehicle(tmp_path, **changes) -> str:
         ({"mass": math.inf}, "v.yaml: mass: Input should be a finite number"),
         ({"motor_tau_up": 1e-9}, "v.yaml: motor_tau_up: Input should be greater than or equal to 0.001"),
         ({"moment_constant": 1e-7}, "v.yaml: rotors: the rotor layout is nearly singular"),
-        ({"first_spin": True}, "v.yaml: rotors[0]: spin: expected a number, got True"),  # True == 1 in Python
+        ({"first_spin": True}, "v.yaml: rotors[0].spin: expected a number (got True)"),  # True == 1 in Python
     ],
 )
 def test_bad_vehicle_files_are_refused_by_key(tmp_path, capsys, changes, key):

@@ -91,6 +91,8 @@ def test_fault_keys_are_validated_with_their_path():
         ({"position_outage": {"start": 1, "duration": math.inf}}, "faults.position_outage.duration"),
         ({"battery_sag": {"drop": 0.1, "voltage": 3}}, "faults.battery_sag.voltage: unknown key"),
         ({"gremlins": 1}, "faults.gremlins: unknown key"),
+        ({"packet_loss": "0.5"}, "faults.packet_loss: expected a number (got '0.5')"),
+        ({"telemetry_rate": {"factor": True, "duration": 1}}, "faults.telemetry_rate.factor: expected a number"),
     ]:
         with pytest.raises(InputError, match="faults") as error:
             fault_spec_from_mapping(data)

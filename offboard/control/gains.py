@@ -8,7 +8,7 @@ from typing import Any, TypeVar
 from pydantic import ConfigDict, Field, ValidationError
 
 from offboard.errors import InputError
-from offboard.input_numbers import NUMBER_EXPECTED, NumbersOnly
+from offboard.input_numbers import NumbersOnly, relocated
 
 MAX_FEEDFORWARD_LEAD = 0.5  # [s] beyond this a Taylor lead of the reference is no longer a small correction
 
@@ -66,14 +66,10 @@ def validate_gains(
     except ValidationError as error:
         known = ", ".join(model.model_fields)
         lines = [f"controller {controller!r}: invalid gains"]
-        for item in error.errors():
+        for item in map(relocated, error.errors()):
             where = ".".join(str(part) for part in item["loc"]) or "(top level)"
             if item["type"] == "extra_forbidden":
                 lines.append(f"  gain {where!r}: unknown gain (known: {known})")
-            elif item["type"] == NUMBER_EXPECTED:  # found by the model's check, which names the gain
-                context = item.get("ctx", {})
-                where = ".".join(str(part) for part in (*item["loc"], context["field"]))
-                lines.append(f"  gain {where!r}: expected {context['what']} (got {context['got']})")
             else:
                 lines.append(f"  gain {where!r}: {item['msg']} (got {item['input']!r})")
         raise InputError("\n".join(lines)) from None

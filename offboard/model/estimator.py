@@ -47,7 +47,7 @@ import numpy as np
 from pydantic import ConfigDict, Field
 
 from offboard.errors import InputError
-from offboard.input_numbers import NumbersOnly
+from offboard.input_numbers import NumbersOnly, relocated
 from offboard.model.frames import euler_to_quaternion
 from offboard.model.state import State
 
@@ -120,7 +120,7 @@ def load_estimator(choice: str | Path | None, vehicle: VehicleParams | None = No
     try:
         return EstimatorModel(EstimatorParams.model_validate(data))
     except ValidationError as error:
-        first = error.errors()[0]
+        first = relocated(error.errors()[0])
         where = ".".join(str(v) for v in first["loc"]) or "estimator"
         raise InputError(f"estimator {text}: {where}: {first['msg']}") from None
 

@@ -21,7 +21,7 @@ from pydantic import ConfigDict, Field, ValidationError, model_validator
 
 from offboard.errors import InputError
 from offboard.input_file import is_file, join_key_path, load_yaml, quote, shorten
-from offboard.input_numbers import NumbersOnly
+from offboard.input_numbers import NumbersOnly, relocated
 from offboard.model.estimator import EstimatorParams
 
 PRESET_DIR = Path(__file__).with_name("presets")
@@ -193,7 +193,7 @@ def format_errors(
     key_path = key_path or join_key_path
     items = error.errors()
     parts = []
-    for item in items[:limit]:
+    for item in map(relocated, items[:limit]):
         where = key_path(tuple(item["loc"]))
         message = item["msg"]
         context = item.get("ctx") or {}

@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import ConfigDict, Field, field_validator
 
-from offboard.input_numbers import NumbersOnly
+from offboard.input_numbers import NumbersOnly, relocated
 from offboard.model.jit import njit
 
 if TYPE_CHECKING:
@@ -282,6 +282,6 @@ def parse_wind(text: str | None, turbulence: str | None = None, base: WindSpec |
     try:
         return WindSpec.model_validate(values)
     except ValidationError as error:
-        first = error.errors()[0]
+        first = relocated(error.errors()[0])
         where = ".".join(str(v) for v in first["loc"]) or "wind"
         raise InputError(f"wind: {where}: {first['msg']}") from None
