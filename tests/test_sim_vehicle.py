@@ -121,6 +121,19 @@ def test_cli_simulate_flies_the_missions_setpoint_by_default(tmp_path, capsys):
     assert "latency 5.0: expected 0..1 s" in capsys.readouterr().err
 
 
+def test_cli_simulate_prints_the_estimates_rmse_that_fly_would_report_beside_the_truths(tmp_path, capsys):
+    path = tmp_path / "hover.yaml"
+    path.write_text("takeoff_altitude: 1.0\nsegments:\n  - {type: hover, duration: 2.0}\nland: {speed: 1.0}\n")
+    log_dir = tmp_path / "est"
+    assert main(["simulate", str(path), "--estimator", "px4_sih", "--seed", "2", "--log-dir", str(log_dir)]) == 0
+    printed = {line.split()[0]: line for line in capsys.readouterr().out.splitlines() if "estimate rmse" in line}
+    seen = json.loads((log_dir / "summary.json").read_text())["meta"]["seen"]
+    assert set(printed) == set(seen)
+    assert printed["hover"].endswith(f"estimate rmse {100 * seen['hover']['position_rmse']:7.2f} cm")
+    assert main(["simulate", str(path), "--setpoint", "torques", "--log-dir", str(tmp_path / "t")]) == 0
+    assert "estimate rmse" not in capsys.readouterr().out  # no vehicle, no estimate
+
+
 @pytest.mark.slow
 def test_the_mode_flown_sets_the_laws_defaults_as_fly_setpoint_does():
     # px4_sih's slow motors slow the defaults behind a body-rate loop (attitude, rates) and not

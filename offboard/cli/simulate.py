@@ -76,19 +76,24 @@ def register(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
-def _format_rows(summary: dict) -> list[tuple[str, str, str, str]]:
+def _format_rows(summary: dict) -> list[tuple[str, ...]]:
+    """Per segment: name, duration, the true state's RMSE and max error [cm], and where the
+    flight went through the vehicle (``meta.seen``) the RMSE of the estimate the law saw, which
+    is what ``fly`` reports."""
+    seen = summary["meta"].get("seen") or {}
     rows = []
     for name, stats in list(summary["segments"].items()) + [("overall", summary["overall"])]:
         if not stats["samples"]:
             continue
-        rows.append(
-            (
-                name,
-                f"{stats['duration']:.2f}",
-                f"{100 * stats['position_rmse']:.2f}",
-                f"{100 * stats['position_max_error']:.2f}",
-            )
+        row = (
+            name,
+            f"{stats['duration']:.2f}",
+            f"{100 * stats['position_rmse']:.2f}",
+            f"{100 * stats['position_max_error']:.2f}",
         )
+        if seen:
+            row += (f"{100 * seen[name]['position_rmse']:.2f}" if name in seen else "-",)
+        rows.append(row)
     return rows
 
 
@@ -174,15 +179,19 @@ def run(args) -> int:
         from rich.table import Table
 
         table = Table(title=f"{mission.name} / {mission.controller}: position error per segment")
-        for column in ("segment", "duration (s)", "RMSE (cm)", "max (cm)"):  # [..] is rich markup
+        columns = ["segment", "duration (s)", "RMSE (cm)", "max (cm)"]  # [..] is rich markup
+        if rows and len(rows[0]) > len(columns):
+            columns.append("estimate RMSE (cm)")
+        for column in columns:
             table.add_column(column, justify="left" if column == "segment" else "right")
         for row in rows:
             table.add_row(*row)
         console.print(table)
         console.print(footer)
     else:
-        for name, duration, rmse, worst in rows:
-            print(f"{name:<20s} {duration:>7s} s  rmse {rmse:>7s} cm  max {worst:>7s} cm")
+        for name, duration, rmse, worst, *seen in rows:
+            estimate = f"  estimate rmse {seen[0]:>7s} cm" if seen else ""
+            print(f"{name:<20s} {duration:>7s} s  rmse {rmse:>7s} cm  max {worst:>7s} cm{estimate}")
         print(footer)
     if args.plot:
         from offboard.plots import write_plots
