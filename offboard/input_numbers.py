@@ -1,5 +1,6 @@
 """Numbers in input files are numbers: a base for the pydantic models of files and mappings
-(laws' gains, wind, estimator, robustness distributions) whose fields are otherwise lax.
+(laws' gains, wind, faults, vehicle files, estimator files, robustness distributions) whose
+fields are otherwise lax.
 
 pydantic's lax mode reads ``"1e9"`` or ``"inf"`` as a float and ``true`` as 1.0. The range
 checks made on a file's numbers before validation do not see a quoted one, so a quoted number
@@ -22,7 +23,8 @@ NUMBER_EXPECTED = "number_expected"  # the error's type; its context names the f
 class NumbersOnly(BaseModel):
     """A model whose number fields take numbers only (see the module docstring). The check runs
     on the raw mapping before the fields are validated (a field validator may not touch a
-    union's discriminator), so its error names the field in its message."""
+    union's discriminator), so its error names the field in its context and message, and
+    :func:`relocated` puts it at the field for the formatters of errors."""
 
     @model_validator(mode="before")
     @classmethod
