@@ -81,11 +81,11 @@ def _format_rows(summary: dict) -> list[tuple[str, ...]]:
     flight went through the vehicle (``meta.seen``) the RMSE of the estimate the law saw, which
     is what ``fly`` reports."""
     seen = summary["meta"].get("seen") or {}
-    rows = []
+    rows: list[tuple[str, ...]] = []
     for name, stats in list(summary["segments"].items()) + [("overall", summary["overall"])]:
         if not stats["samples"]:
             continue
-        row = (
+        row: tuple[str, ...] = (
             name,
             f"{stats['duration']:.2f}",
             f"{100 * stats['position_rmse']:.2f}",
