@@ -175,3 +175,12 @@ def test_decoupling_matrix_and_drift_are_the_model():
     x = [0.0, 0.0, 2.0, 0.0, 0.0, 0.0, roll, pitch, yaw, *frames.body_rates_to_euler_rates(roll, pitch, p, q, r)]
     derivative = euler_rate_derivative(UNEVEN, x, u)
     assert lam @ u + b == pytest.approx(np.concatenate([[derivative[5]], derivative[9:12]]), abs=1e-6)
+
+
+@pytest.mark.parametrize("attitude", [(0.0, 0.0, 0.0), (0.3, -0.2, 1.1), (-1.2, 0.7, -2.9)])
+def test_the_thrust_axis_is_the_third_column_of_r_ib(attitude):
+    """The one home of ``R_IB e3`` (the translational model, the heading change of the thrust
+    axis and the online estimator use it) against the rotation matrix of ``frames``."""
+    axis = inversion.thrust_axis(*attitude)
+    assert axis == pytest.approx(tuple(frames.rotation_matrix(*attitude)[:, 2]), abs=1e-15)
+    assert inversion.thrust_axis.py_func(*attitude) == pytest.approx(axis, abs=1e-15)

@@ -107,7 +107,10 @@ MUTANTS = [
     Mutant("desired rate: yaw into f1'", INVERSION, "d1 = g1 + yaw_rate * f2", "d1 = g1 - yaw_rate * f2"),
     Mutant("desired rate: yaw into f2'", INVERSION, "d2 = g2 - yaw_rate * f1", "d2 = g2 + yaw_rate * f1"),
     Mutant(
-        "model: R e3 x", INVERSION, "(cr * sp * cy + sr * sy) * k - kx * vx", "(cr * sp * cy - sr * sy) * k - kx * vx"
+        "model: R e3 x",
+        INVERSION,
+        "return cr * sp * cy + sr * sy, cr * sp * sy - sr * cy",
+        "return cr * sp * cy - sr * sy, cr * sp * sy - sr * cy",
     ),
     # Lyapunov functions
     Mutant(

@@ -65,6 +65,7 @@ from pydantic import Field
 
 from offboard.control.gains import Gains
 from offboard.model.dynamics import motor_thrust_step, pack_params
+from offboard.model.inversion import thrust_axis
 from offboard.model.jit import load_kernels, njit
 from offboard.model.params import VehicleParams
 from offboard.model.thrust import normalized_from_collective, rotor_speed_from_command
@@ -118,12 +119,7 @@ def _update(
     forget_rate = state[13]
     r = state[14]
     g = state[15]
-    sr = math.sin(roll)
-    cr = math.cos(roll)
-    sp = math.sin(pitch)
-    cp = math.cos(pitch)
-    sy = math.sin(yaw)
-    cy = math.cos(yaw)
+    ex, ey, ez = thrust_axis(roll, pitch, yaw)
     if state[0] == 0.0 or dt <= 0.0:
         # First sample: H[v] starts at v, so H[a] starts at 0, and H[y] where the current
         # estimate puts it for a = 0. (Starting H[y] at the measured thrust would read a vehicle
@@ -136,17 +132,17 @@ def _update(
         state[5] = vx
         state[6] = vy
         state[7] = vz
-        state[8] = (cr * sp * cy + sr * sy) * t
-        state[9] = (cr * sp * sy - sr * cy) * t
-        state[10] = cr * cp * t
+        state[8] = ex * t
+        state[9] = ey * t
+        state[10] = ez * t
         return
     # the thrust the motors gave over the interval the commands were held (the vehicle's motor
     # model, at about its 1 kHz physics step)
     steps = max(1, int(dt * 1000.0 + 0.5))
     t = motor_thrust_step(motors, speeds, held, dt / steps, steps)
-    yx = (cr * sp * cy + sr * sy) * t
-    yy = (cr * sp * sy - sr * cy) * t
-    yz = cr * cp * t
+    yx = ex * t
+    yy = ey * t
+    yz = ez * t
     alpha = 1.0 - math.exp(-w * dt)
     fvx = state[5] + alpha * (vx - state[5])
     fvy = state[6] + alpha * (vy - state[6])

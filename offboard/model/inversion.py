@@ -4,6 +4,7 @@ Every control law flies through the functions here, and they are the only home o
 formulas (NOTES.md items 3, 6, 7, 9 and 12):
 
 * :func:`euler_rates`: ``gamma' = T(gamma) omega`` with ``cos(theta)`` kept away from zero;
+* :func:`thrust_axis`: ``R_IB e3``, the thrust's direction in ENU;
 * :func:`translational_acceleration`: the forward translational model
   ``m a = U1 R_IB e3 - m g e3 - K v + b`` (the law's acceleration estimate);
 * :func:`attitude_from_acceleration`: the exact inversion of the translational equations for
@@ -68,6 +69,17 @@ def safe_cos(c: float) -> float:
     return c
 
 
+@_compile(f"{_tuple(3)}:3")
+def thrust_axis(roll: float, pitch: float, yaw: float) -> tuple[float, float, float]:
+    """``R_IB e3``: the body z axis (the thrust's direction) in ENU for ZYX Euler angles."""
+    sr = math.sin(roll)
+    cr = math.cos(roll)
+    sp = math.sin(pitch)
+    sy = math.sin(yaw)
+    cy = math.cos(yaw)
+    return cr * sp * cy + sr * sy, cr * sp * sy - sr * cy, cr * math.cos(pitch)
+
+
 @_compile(f"{_tuple(3)}:5")
 def euler_rates(roll: float, pitch: float, p: float, q: float, r: float) -> tuple[float, float, float]:
     """``(phi', theta', psi') = T(gamma) (p, q, r)`` (section 3), cos(theta) clamped (item 12)."""
@@ -99,17 +111,12 @@ def translational_acceleration(
     """``a = U1/m R_IB e3 - K v / m + b / m - g e3`` (ENU): the translational model of section
     3 with a diagonal linear drag ``K = diag(kx, ky, kz) m`` and a force ``b = (bx, by, bz) m``,
     both given per unit mass."""
-    sr = math.sin(roll)
-    cr = math.cos(roll)
-    sp = math.sin(pitch)
-    cp = math.cos(pitch)
-    sy = math.sin(yaw)
-    cy = math.cos(yaw)
+    ex, ey, ez = thrust_axis(roll, pitch, yaw)
     k = thrust_per_mass
     return (
-        (cr * sp * cy + sr * sy) * k - kx * vx + bx,
-        (cr * sp * sy - sr * cy) * k - ky * vy + by,
-        cr * cp * k - kz * vz + bz - gravity,
+        ex * k - kx * vx + bx,
+        ey * k - ky * vy + by,
+        ez * k - kz * vz + bz - gravity,
     )
 
 
@@ -284,18 +291,11 @@ def attitude_with_yaw(roll: float, pitch: float, yaw: float, yaw_target: float) 
     heading is ``yaw_target`` instead (an autopilot's attitude setpoint aligns that axis
     first): the inversion of ``R_IB e3`` in the new heading frame, as in
     :func:`attitude_from_acceleration`."""
-    sr = math.sin(roll)
-    cr = math.cos(roll)
-    sp = math.sin(pitch)
-    cp = math.cos(pitch)
-    sy = math.sin(yaw)
-    cy = math.cos(yaw)
-    bx = cr * sp * cy + sr * sy
-    by = cr * sp * sy - sr * cy
+    bx, by, bz = thrust_axis(roll, pitch, yaw)
     st = math.sin(yaw_target)
     ct = math.cos(yaw_target)
     f2 = -st * bx + ct * by
-    pitch_t = math.atan2(ct * bx + st * by, cr * cp)
+    pitch_t = math.atan2(ct * bx + st * by, bz)
     return math.asin(clamp(-f2, -1.0, 1.0)), pitch_t
 
 
