@@ -113,6 +113,24 @@ def test_the_mock_attitude_loop_holds_its_estimate_on_target_as_px4_holds_ekf2s(
         assert flown == pytest.approx(target - b, abs=0.01)
 
 
+def test_each_axis_wanders_by_its_own_bias():
+    params = EstimatorParams(source="test", position_bias_xy=0.05, position_bias_z=0.3, bias_time_constant=1.0)
+    errors = []
+    for seed in range(8):
+        errors += [(e.x - t.x, e.z - t.z) for t, e in _fly_straight(EstimatorModel(params, seed), 20.0)[::5]]
+    ex, ez = np.array(errors).T
+    assert np.std(ex) == pytest.approx(0.05, rel=0.3)
+    assert np.std(ez) == pytest.approx(0.3, rel=0.3)
+
+
+def test_at_rest_on_the_ground_the_noise_is_its_rest_share():
+    params = EstimatorParams(source="test", position_noise_xy=0.02, velocity_noise=0.05, rest_noise_scale=0.1)
+    model = EstimatorModel(params, 1)
+    resting = [model.update(State(k * 0.004)) for k in range(2000)]
+    assert np.std([e.x for e in resting]) == pytest.approx(0.002, rel=0.15)
+    assert np.std([e.vx for e in resting]) == pytest.approx(0.005, rel=0.15)
+
+
 def test_biases_hold_on_the_ground_at_rest():
     model = EstimatorModel(
         EstimatorParams(source="test", position_bias_z=0.3, velocity_bias=0.2, bias_time_constant=1.0)

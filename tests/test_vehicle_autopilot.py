@@ -12,7 +12,8 @@ from offboard.model import frames
 from offboard.model.params import load_params
 from offboard.model.state import State
 from offboard.model.thrust import collective_from_normalized, normalized_from_collective
-from offboard.vehicle.autopilot import LandedState, Result, SystemStatus
+from offboard.vehicle.autopilot import Autopilot, LandedState, Result, SystemStatus
+from offboard.vehicle.autopilot_types import LAND_TRIGGER_TIME
 from offboard.vehicle.control import AttitudeController, attitude_from_thrust_direction
 from offboard.vehicle.modes import NavState, decode_custom_mode, encode_custom_mode, nav_state_for
 from offboard.vehicle.parameters import (
@@ -108,6 +109,39 @@ def test_takeoff_hold_land_and_auto_disarm():
     assert ap.landed and not ap.armed
     kinds = [e.kind for e in ap.events]
     assert kinds.index("takeoff") < kinds.index("landed") < kinds.index("disarmed")
+
+
+def _flown_then_set_down(thrust_share: float, seconds: float) -> tuple[Autopilot, list[float]]:
+    """An autopilot in OFFBOARD attitude flown 0.2 s at 2 m, then held still on the ground with
+    ``thrust_share`` of hover thrust for ``seconds``: the times [s after touching] it read landed."""
+    ap = Autopilot(X500)
+    level = frames.euler_to_quaternion(0.0, 0.0, 0.0)
+    hover = AttitudeSetpoint(level, X500.hover_thrust)
+    ap.receive_setpoint(hover)
+    assert ap.arm().result is Result.ACCEPTED and ap.set_mode(NavState.OFFBOARD).result is Result.ACCEPTED
+    dt, t = 0.004, 0.0
+    for _ in range(50):
+        ap.step(dt, State(t, z=2.0), hover)
+        t += dt
+    assert not ap.landed
+    held = AttitudeSetpoint(level, thrust_share * X500.hover_thrust)
+    touched, landed_at = t, []
+    for _ in range(int(seconds / dt)):
+        ap.step(dt, State(t), held)
+        if ap.landed:
+            landed_at.append(t - touched)
+        t += dt
+    return ap, landed_at
+
+
+def test_the_land_detector_reads_landed_after_a_second_still_on_the_ground():
+    _, landed_at = _flown_then_set_down(0.3, 1.5)
+    assert landed_at and LAND_TRIGGER_TIME <= landed_at[0] < LAND_TRIGGER_TIME + 0.02
+
+
+def test_the_land_detector_does_not_read_landed_while_the_thrust_pushes_to_climb():
+    _, landed_at = _flown_then_set_down(0.97, 2.0)  # PX4: not landed while the thrust asks for air
+    assert not landed_at
 
 
 def test_auto_disarm_after_arming_without_takeoff():

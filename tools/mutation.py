@@ -1,14 +1,15 @@
 """Mutation check of the flying code: flip each coupling sign, Euler-rate term and Lyapunov
 formula, each piece of the mock vehicle's rate loop (PX4's gyro filters, the late rate setpoint,
-the allocator feedback) and each frame map of the MAVLink boundary in turn, and run the tests
-that should notice.
+the allocator feedback), of its estimator model and land detector, the attitude setpoint's lead
+and each frame map of the MAVLink boundary in turn, and run the tests that should notice.
 
     .venv/bin/python tools/mutation.py [--list] [--only NAME,...] [--tests FILE,...]
 
 Each mutant is one textual change of the code that flies (``offboard/model/inversion.py``,
-the laws' channels, the PX4 library, the mock's loops, ``frames``); it is applied to a copy of
-the package in a temporary directory (the worktree is never touched), the tests run there
-(``pytest -x``, stopping at the first failure) and the mutant is *killed* when a test fails.
+the laws' channels, the PX4 library, the mock, the setpoint encoder, ``frames``); it is applied
+to a copy of the package in a temporary directory (the worktree is never touched), the tests run
+there (``pytest -x``, stopping at the first failure) and the mutant is *killed* when a test
+fails.
 Prints one line per mutant and the total; exit status 1 if any mutant survives or does not
 apply (its original text is gone: the list must follow the code).
 """
@@ -37,6 +38,7 @@ TESTS = (
     "tests/test_frames.py",
     "tests/test_link_setpoints.py",
     "tests/test_link_telemetry.py",
+    "tests/test_estimator_model.py",
 )
 
 
@@ -53,6 +55,8 @@ CHANNELS = "offboard/control/channels.py"
 FILTERS = "offboard/control/px4_cascade/filters.py"
 RATE_LOOP = "offboard/control/px4_cascade/rate_loop.py"
 FRAMES = "offboard/model/frames.py"
+ESTIMATOR_MODEL = "offboard/model/estimator.py"
+SETPOINTS = "offboard/link/setpoints.py"
 # kernels that compile in the code of other files: numba keys their caches on their own file
 EMBEDDING = ("offboard/control/cascade_step.py",)
 MUTANTS = [
@@ -185,6 +189,46 @@ MUTANTS = [
         RATE_LOOP,
         "saturated((tx - achieved.torque_x, ty - achieved.torque_y, tz - achieved.torque_z))",
         "saturated((achieved.torque_x - tx, achieved.torque_y - ty, achieved.torque_z - tz))",
+    ),
+    # the estimator model (EKF2's error as flown on SIH)
+    Mutant("estimator bias: no mean reversion", ESTIMATOR_MODEL, "s = math.sqrt(max(0.0, 1.0 - a * a))", "s = 1.0"),
+    Mutant(
+        "estimator bias: z from xy",
+        ESTIMATOR_MODEL,
+        "b[2] = a * b[2] + s * p.position_bias_z * n[2]",
+        "b[2] = a * b[2] + s * p.position_bias_xy * n[2]",
+    ),
+    Mutant(
+        "estimator smoothing skipped",
+        ESTIMATOR_MODEL,
+        "kept = math.exp(-dt / smoothing) if smoothing > 0.0 else 0.0",
+        "kept = 0.0",
+    ),
+    Mutant("estimator quiet at rest", ESTIMATOR_MODEL, "quiet = p.rest_noise_scale", "quiet = 1.0"),
+    # the attitude setpoint led through the vehicle's P loop, and the mock's land detector
+    Mutant(
+        "lead: feed-forward share sign",
+        SETPOINTS,
+        "(p - up_x * heading_rate) / loop.roll_p",
+        "(p + up_x * heading_rate) / loop.roll_p",
+    ),
+    Mutant(
+        "lead: turned in the world frame",
+        SETPOINTS,
+        "return frames.quaternion_multiply(q, frames.quaternion_from_rotation_vector(delta))",
+        "return frames.quaternion_multiply(frames.quaternion_from_rotation_vector(delta), q)",
+    ),
+    Mutant(
+        "land detector: climbing thrust ignored",
+        "offboard/vehicle/commander.py",
+        "or self._last_thrust < 0.95 * hover",
+        "or True",
+    ),
+    Mutant(
+        "land detector: no trigger time",
+        "offboard/vehicle/commander.py",
+        "elif self.t - self._landed_candidate_since >= LAND_TRIGGER_TIME:",
+        "else:",
     ),
     # the MAVLink boundary's frame conversions (ENU/FLU inside, NED/FRD on the wire)
     Mutant("ENU->NED vector", FRAMES, "else (y, x, -z)", "else (x, y, -z)"),
