@@ -111,37 +111,50 @@ def test_takeoff_hold_land_and_auto_disarm():
     assert kinds.index("takeoff") < kinds.index("landed") < kinds.index("disarmed")
 
 
-def _flown_then_set_down(thrust_share: float, seconds: float) -> tuple[Autopilot, list[float]]:
-    """An autopilot in OFFBOARD attitude flown 0.2 s at 2 m, then held still on the ground with
-    ``thrust_share`` of hover thrust for ``seconds``: the times [s after touching] it read landed."""
+def _flown_then_set_down(
+    thrust_share: float, seconds: float, airborne: float = 0.2
+) -> tuple[Autopilot, list[float], list[float]]:
+    """An autopilot in OFFBOARD attitude flown ``airborne`` s at 2 m, then held still on the
+    ground with ``thrust_share`` of hover thrust for ``seconds``: the times [s after touching]
+    it read landed, and those it read armed."""
     ap = Autopilot(X500)
     level = frames.euler_to_quaternion(0.0, 0.0, 0.0)
     hover = AttitudeSetpoint(level, X500.hover_thrust)
     ap.receive_setpoint(hover)
     assert ap.arm().result is Result.ACCEPTED and ap.set_mode(NavState.OFFBOARD).result is Result.ACCEPTED
     dt, t = 0.004, 0.0
-    for _ in range(50):
+    for _ in range(int(airborne / dt)):
         ap.step(dt, State(t, z=2.0), hover)
         t += dt
     assert not ap.landed
     held = AttitudeSetpoint(level, thrust_share * X500.hover_thrust)
-    touched, landed_at = t, []
+    touched, landed_at, armed_at = t, [], []
     for _ in range(int(seconds / dt)):
         ap.step(dt, State(t), held)
         if ap.landed:
             landed_at.append(t - touched)
+        if ap.armed:
+            armed_at.append(t - touched)
         t += dt
-    return ap, landed_at
+    return ap, landed_at, armed_at
 
 
 def test_the_land_detector_reads_landed_after_a_second_still_on_the_ground():
-    _, landed_at = _flown_then_set_down(0.3, 1.5)
+    _, landed_at, _ = _flown_then_set_down(0.3, 1.5)
     assert landed_at and LAND_TRIGGER_TIME <= landed_at[0] < LAND_TRIGGER_TIME + 0.02
 
 
 def test_the_land_detector_does_not_read_landed_while_the_thrust_pushes_to_climb():
-    _, landed_at = _flown_then_set_down(0.97, 2.0)  # PX4: not landed while the thrust asks for air
+    _, landed_at, _ = _flown_then_set_down(0.97, 2.0)  # PX4: not landed while the thrust asks for air
     assert not landed_at
+
+
+def test_after_a_long_flight_auto_disarm_counts_com_disarm_land_from_the_landing():
+    ap, landed_at, armed_at = _flown_then_set_down(0.3, 4.0, airborne=5.0)
+    disarm_after_landing = ap.parameters.as_dict()["COM_DISARM_LAND"]
+    assert landed_at and armed_at
+    assert armed_at[-1] - landed_at[0] == pytest.approx(disarm_after_landing, abs=0.01)
+    assert not ap.armed
 
 
 def test_auto_disarm_after_arming_without_takeoff():

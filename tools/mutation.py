@@ -1,7 +1,8 @@
 """Mutation check of the flying code: flip each coupling sign, Euler-rate term and Lyapunov
 formula, each piece of the mock vehicle's rate loop (PX4's gyro filters, the late rate setpoint,
-the allocator feedback), of its estimator model and land detector, the attitude setpoint's lead
-and each frame map of the MAVLink boundary in turn, and run the tests that should notice.
+the allocator feedback), of its estimator model, land detector and commander (failsafe,
+auto-disarm, arming), the attitude setpoint's lead and each frame map of the MAVLink boundary in
+turn, and run the tests that should notice.
 
     .venv/bin/python tools/mutation.py [--list] [--only NAME,...] [--tests FILE,...]
 
@@ -57,6 +58,7 @@ RATE_LOOP = "offboard/control/px4_cascade/rate_loop.py"
 FRAMES = "offboard/model/frames.py"
 ESTIMATOR_MODEL = "offboard/model/estimator.py"
 SETPOINTS = "offboard/link/setpoints.py"
+COMMANDER = "offboard/vehicle/commander.py"
 # kernels that compile in the code of other files: numba keys their caches on their own file
 EMBEDDING = ("offboard/control/cascade_step.py",)
 MUTANTS = [
@@ -229,6 +231,31 @@ MUTANTS = [
         "offboard/vehicle/commander.py",
         "elif self.t - self._landed_candidate_since >= LAND_TRIGGER_TIME:",
         "else:",
+    ),
+    # the mock's commander: failsafes, auto-disarm and arming
+    Mutant(
+        "offboard loss: land is return",
+        COMMANDER,
+        "elif action == 4:\n            self._switch(NavState.LAND)",
+        "elif action == 4:\n            self._switch(NavState.RTL)",
+    ),
+    Mutant(
+        "auto disarm: landed timer from arming",
+        COMMANDER,
+        "if limit > 0 and self.t - self.landed_since >= limit:",
+        "if limit > 0 and self.t - self.armed_at >= limit:",
+    ),
+    Mutant(
+        "disarm in the air without force",
+        COMMANDER,
+        "if not self.landed and not force:",
+        "if False:",
+    ),
+    Mutant(
+        "arming check forced through",
+        COMMANDER,
+        "if reason is not None and not (force and not self.terminated):",
+        "if reason is not None and not force:",
     ),
     # the MAVLink boundary's frame conversions (ENU/FLU inside, NED/FRD on the wire)
     Mutant("ENU->NED vector", FRAMES, "else (y, x, -z)", "else (x, y, -z)"),
