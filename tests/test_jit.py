@@ -4,8 +4,11 @@ Each case runs in a fresh process: a process that has flown keeps its kernels lo
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
+
+import pytest
 
 HEAVY = "('numba', 'scipy', 'matplotlib', 'pymavlink')"
 
@@ -90,3 +93,55 @@ print(flew_without, inner(np.array([1.0, 2.0]), np.array([3.0, 4.0])), "scipy.li
 """
     )
     assert last == "True 11.0 True"
+
+
+KERNEL_PACKAGE = {
+    "__init__.py": "",
+    # the kernel of a module that imports a kernel of another, which reads a constant of a third
+    "outer.py": "from offboard.model.jit import njit\nfrom kpkg.inner import scaled\n\n\n"
+    "@njit('float64(float64)', cache=True)\ndef outer(x):\n    return scaled(x) + 1.0\n",
+    "inner.py": "from offboard.model.jit import njit\nfrom kpkg.constants import SCALE\n\n\n"
+    "@njit('float64(float64)', cache=True)\ndef scaled(x):\n    return SCALE * x\n",
+    "constants.py": "SCALE = 2.0\n",
+    "unrelated.py": "NOTE = 'not imported by a kernel'\n",
+}
+CALL_OUTER = """
+import os, sys
+import kpkg.outer
+from offboard.model.jit import load_kernels
+load_kernels()
+kernel = kpkg.outer.outer.compiled()
+hits = sum(kernel.stats.cache_hits.values())
+root = os.path.join(os.environ["NUMBA_CACHE_DIR"], "quad-offboard", "kpkg.outer")
+print(kpkg.outer.outer(1.0), hits, len(os.listdir(root)) if os.path.isdir(root) else 0)
+"""
+
+
+@pytest.mark.slow
+def test_a_cached_kernel_recompiles_when_a_file_compiled_into_it_changes_and_only_then(tmp_path):
+    """numba checks a cached kernel against its own file: here neither kernel's file changes
+    when the constant the inner one reads does, yet both must compile afresh."""
+    package = tmp_path / "kpkg"
+    package.mkdir()
+    for name, text in KERNEL_PACKAGE.items():
+        (package / name).write_text(text)
+    environment = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"), PYTHONPATH=str(tmp_path))
+
+    def run() -> list[str]:
+        done = subprocess.run(
+            [sys.executable, "-c", CALL_OUTER], capture_output=True, text=True, timeout=120, env=environment
+        )
+        assert done.returncode == 0, done.stderr[-2000:]
+        return done.stdout.split()
+
+    runs = [run(), run()]  # compiled (2 x 1 + 1), then loaded from the cache
+    (package / "constants.py").write_text("SCALE = 5.0\n")
+    runs.append(run())  # compiled again, into a new directory beside the old one
+    (package / "unrelated.py").write_text("NOTE = 'edited'\n")
+    runs.append(run())  # nothing compiled into it changed: loaded
+    (package / "constants.py").write_text("SCALE = 7.0\n")
+    runs.append(run())  # the oldest of three versions deleted
+    values, cache_hits, versions = zip(*runs, strict=True)
+    assert values == ("3.0", "3.0", "6.0", "6.0", "8.0")
+    assert cache_hits == ("0", "1", "0", "1", "0")
+    assert versions == ("1", "1", "2", "2", "2")

@@ -59,8 +59,6 @@ FRAMES = "offboard/model/frames.py"
 ESTIMATOR_MODEL = "offboard/model/estimator.py"
 SETPOINTS = "offboard/link/setpoints.py"
 COMMANDER = "offboard/vehicle/commander.py"
-# kernels that compile in the code of other files: numba keys their caches on their own file
-EMBEDDING = ("offboard/control/cascade_step.py",)
 MUTANTS = [
     # rigid-body coupling of Euler's equation, and the cancelled damping (decoupled_inputs)
     Mutant("coupling roll sign", INVERSION, "ixx * dp - (iyy - izz) * q * r", "ixx * dp + (iyy - izz) * q * r"),
@@ -287,24 +285,13 @@ def apply(mutant: Mutant, tree: Path) -> bool:
     text = path.read_text()
     if text.count(mutant.original) != 1:
         return False
+    # the kernels compiled from this file get a cache of their own (offboard/model/kernel_cache.py)
     path.write_text(text.replace(mutant.original, mutant.mutated))
-    forget_kernels(tree, EMBEDDING)  # compiled with the original code in them
     return True
 
 
 def restore(mutant: Mutant, tree: Path) -> None:
     shutil.copy2(ROOT / mutant.path, tree / mutant.path)
-    # the mutant's compiled kernels must not be reused for the original source
-    forget_kernels(tree, (mutant.path, *EMBEDDING))
-
-
-def forget_kernels(tree: Path, paths) -> None:
-    """Delete numba's cached kernels of the files ``paths``."""
-    for path in paths:
-        cache = (tree / path).parent / "__pycache__"
-        stem = Path(path).stem
-        for stale in list(cache.glob(f"{stem}.*.nbi")) + list(cache.glob(f"{stem}.*.nbc")):
-            stale.unlink()
 
 
 def run_tests(tree: Path, tests) -> tuple[bool, str]:
@@ -344,7 +331,9 @@ def main(argv=None) -> int:
         for name in ("offboard", "mixers", "missions", "tests", "tools", "pyproject.toml"):
             source = ROOT / name
             if source.is_dir():
-                shutil.copytree(source, tree / name, copy_function=shutil.copy2, ignore=shutil.ignore_patterns("*.pyc"))
+                shutil.copytree(
+                    source, tree / name, copy_function=shutil.copy2, ignore=shutil.ignore_patterns("__pycache__")
+                )
             else:
                 shutil.copy2(source, tree / name)
         clean, summary = run_tests(tree, tests)

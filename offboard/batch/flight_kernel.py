@@ -3,9 +3,8 @@ numba thread per core over the vehicles): what ``simulate`` flies for one sectio
 batch simulator (:mod:`offboard.batch.simulator`) for many. Each step is made of the compiled form
 of the function the Python loop calls for it; its inputs are built in :mod:`offboard.batch.stack`.
 
-numba keys the cached loop on this file alone: after editing a function it calls (the law's step
-and what that calls, the filters, the mixer, the plant), delete ``__pycache__/flight_kernel.*``
-(tests/test_batch_simulator.py fails until then).
+Its cache is named by the sources compiled into it (:mod:`offboard.model.kernel_cache`): the
+law's step and what that calls, the filters, the mixer, the plant.
 """
 
 from __future__ import annotations

@@ -9,8 +9,8 @@ and its stages the plain functions). The formulas have their own homes: the chan
 :mod:`offboard.control.channels`, the inversions in :mod:`offboard.model.inversion`, the
 estimator's step in :mod:`offboard.control.estimator`, the rotor limits in ``mixers``.
 
-numba keys the cached step on this file alone: after editing a function it calls (those
-modules), delete ``__pycache__/cascade_step.*`` (tests/test_cascade_step.py fails until then).
+Its cache is named by the sources compiled into it (:mod:`offboard.model.kernel_cache`), so an
+edit of one of those modules compiles it afresh.
 """
 
 from __future__ import annotations

@@ -62,7 +62,8 @@ class Kernel:
                     from numba import njit as numba_njit
 
                     signature = (s() if isinstance(s, types.FunctionType) else s for s in self._signature)
-                    self._dispatcher = numba_njit(*signature, **self._options)(self.py_func)
+                    with _cache_keyed_on_sources(self.py_func.__module__, bool(self._options.get("cache"))):
+                        self._dispatcher = numba_njit(*signature, **self._options)(self.py_func)
         return self._dispatcher
 
     @property
@@ -96,6 +97,32 @@ def _kernel_named(module: str, qualname: str) -> Kernel:
         return found
     # a ``name = njit(...)(function)`` kernel: the module's name is the plain function's
     return next(k for k in _defined if k.py_func.__module__ == module and k.py_func.__qualname__ == qualname)
+
+
+def _defines_kernels(module_name: str) -> bool:
+    return any(kernel.py_func.__module__ == module_name for kernel in _defined)
+
+
+@contextmanager
+def _cache_keyed_on_sources(module_name: str, cached: bool) -> Iterator[None]:
+    """numba caches the kernel being built in its module's directory of
+    :mod:`offboard.model.kernel_cache` (named by every source compiled into it), not beside its
+    file: numba checks a cached kernel against its own file only. numba's locator takes
+    ``CACHE_DIR`` when the kernel is built, so it is set for that time alone and other numba
+    code in the process caches where it did."""
+    if not cached:
+        yield
+        return
+    from offboard.model.kernel_cache import module_cache_dir
+
+    config: Any = importlib.import_module("numba.core.config")  # its settings are set at run time
+
+    user_cache_dir = config.CACHE_DIR
+    config.CACHE_DIR = module_cache_dir(module_name, _defines_kernels, user_cache_dir)
+    try:
+        yield
+    finally:
+        config.CACHE_DIR = user_cache_dir
 
 
 _taught = False
