@@ -11,6 +11,9 @@ workers."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import pytest
 
 END_TO_END_MODULES = frozenset(
@@ -36,6 +39,26 @@ END_TO_END_MODULES = frozenset(
 
 
 PX4_GROUPS = 2  # PX4 instances running at once under --dist loadgroup
+# what compiles every kernel a flight loads: the compiled loop, and the mock's autopilot
+WARM_UP = """
+from offboard.missions import load_mission
+from offboard.sim import simulate
+hover = load_mission("hover")
+for setpoint in ("torques", "attitude"):
+    simulate(hover, setpoint=setpoint)
+"""
+
+
+def pytest_configure(config):
+    """Under pytest-xdist the controller has numba's kernels compiled once before the workers
+    start. On a cold cache (a fresh clone) every worker, and every command a test starts before
+    the cache is written, would compile the same kernels at once, 15-25 s of CPU each, while the
+    first real-time flights run beside them. On a warm cache this takes about 2 s."""
+    if hasattr(config, "workerinput") or not config.pluginmanager.hasplugin("xdist"):
+        return
+    if not config.getoption("numprocesses", None):
+        return
+    subprocess.run([sys.executable, "-c", WARM_UP], capture_output=True, timeout=600, check=False)
 
 
 def pytest_collection_modifyitems(config, items):
