@@ -81,3 +81,11 @@ def test_scaled_values_load_and_out_of_range_ones_are_refused(tmp_path):
     x500 = next(s for s, _ in FIELDS if s.name == "x500")
     huge = fuzz_inputs.run_mutant(x500, ("thrust", "omega_max"), ("set", 1e308), tmp_path)
     assert huge.status == "refused" and "omega_max" in huge.detail and "vehicle.yaml" in huge.detail
+
+
+def test_a_number_written_as_text_stays_text_in_the_mutant_and_is_refused(tmp_path):
+    """``1e-09`` as text: PyYAML would write it plain, which the files' loader reads back as the
+    number (YAML 1.2), and the mutant would load as if the engine had found a hole."""
+    crazyflie = next(s for s, _ in FIELDS if s.name == "crazyflie")
+    quoted = fuzz_inputs.run_mutant(crazyflie, ("rotor_inertia",), ("quote", "1e-09"), tmp_path)
+    assert quoted.status == "refused" and "rotor_inertia" in quoted.detail, quoted.detail

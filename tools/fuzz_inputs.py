@@ -308,9 +308,18 @@ def _prepare_fly(mission_path: Path, log_dir: Path) -> None:
     prepare(build_parser().parse_args(["fly", str(mission_path), "--log-dir", str(log_dir)]))
 
 
+class _QuotingDumper(yaml.SafeDumper):
+    """Writes every string quoted. PyYAML's own dumper leaves ``1e-09`` plain (to YAML 1.1 it is
+    text), and the loader of these files reads a plain ``1e-09`` as the number (YAML 1.2): a
+    number meant to be written as text would be a number again."""
+
+
+_QuotingDumper.add_representer(str, lambda dumper, text: dumper.represent_scalar("tag:yaml.org,2002:str", text, "'"))
+
+
 def write_mutant(source: Source, mutant: dict, directory: Path) -> tuple[Path, Path]:
     """(the mission file to run, the mutated file) in ``directory``."""
-    text = yaml.safe_dump(mutant, sort_keys=False)
+    text = yaml.dump(mutant, Dumper=_QuotingDumper, sort_keys=False)
     if source.kind == "mission":
         path = directory / f"{source.name}.yaml"
         path.write_text(text)
