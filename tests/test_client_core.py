@@ -280,3 +280,40 @@ def test_telemetry_silence_tells_a_lost_link_from_a_silent_estimator():
     # the estimator stopped first; only a slow stream (a 2 Hz SYS_STATUS) spoke since
     slow = telemetry_silence(0.5, link_silent=0.35, state_silent=0.51, state_behind=0.0)
     assert slow.startswith("telemetry stale"), slow
+
+
+def _first_trip(monitor, value_at, seconds: float = 6.0):
+    """Mission time of the monitor's first trip when fed ``value_at(t)`` every 10 ms, or None."""
+    for k in range(int(seconds * 100)):
+        t = k * 0.01
+        if monitor.update(t, {"x": value_at(t)}):
+            return t
+    return None
+
+
+def test_the_growth_watch_needs_uninterrupted_fourfold_growth_above_its_floor():
+    # a pause in the growth starts the count again: halved at 1.5 s, V must grow 2 s more
+    paused = _first_trip(LyapunovGrowthMonitor(), lambda t: 0.1 * math.exp(2 * t) * (0.5 if t >= 1.5 else 1.0))
+    assert paused is not None and 3.45 <= paused <= 3.7
+    # growing without pause, but by 30 % in 6 s: an integral winding up, not a loss of control
+    assert _first_trip(LyapunovGrowthMonitor(), lambda t: 0.1 * (1.0 + 0.05 * t)) is None
+    # fast growth below the floor is not watched; it trips as soon as V is above it (t = 3.11 s)
+    below = _first_trip(LyapunovGrowthMonitor(), lambda t: 1e-4 * math.exp(2 * t))
+    assert below is not None and 3.1 <= below <= 3.25
+
+
+def test_every_part_of_the_command_must_be_finite_and_the_take_off_ramp_is_not_a_tracking_error():
+    ref = ReferencePoint(position=(0.0, 0.0, 2.0))
+    nan3 = (math.nan, 0.0, 0.0)
+    for bad in (
+        Command(thrust=20.0, torque=nan3),
+        Command(thrust=20.0, attitude=nan3),
+        Command(thrust=20.0, body_rates=nan3),
+    ):
+        reason = _monitor().check(1.0, State(z=2.0), ref, bad)
+        assert reason and "non-finite command" in reason
+    ok = Command(thrust=20.0)
+    # PX4's own take-off ramp lags any reference: tracking off, the tilt still watched
+    assert _monitor().check(1.0, State(x=1.5, z=2.0), ref, ok, tracking=False) is None
+    reason = _monitor().check(1.0, State(x=1.5, z=2.0, roll=0.9), ref, ok, tracking=False)
+    assert reason and reason.startswith("tilt")

@@ -1,8 +1,9 @@
 """Mutation check of the flying code: flip each coupling sign, Euler-rate term and Lyapunov
 formula, each piece of the mock vehicle's rate loop (PX4's gyro filters, the late rate setpoint,
 the allocator feedback), of its estimator model, land detector and commander (failsafe,
-auto-disarm, arming), the attitude setpoint's lead and each frame map of the MAVLink boundary in
-turn, and run the tests that should notice.
+auto-disarm, arming), the attitude setpoint's lead, each frame map of the MAVLink boundary and
+each rule of the offboard client's safety monitors (tilt, tracking, finiteness, the Lyapunov
+growth watch, stale telemetry) in turn, and run the tests that should notice.
 
     .venv/bin/python tools/mutation.py [--list] [--only NAME,...] [--tests FILE,...]
 
@@ -40,6 +41,7 @@ TESTS = (
     "tests/test_link_setpoints.py",
     "tests/test_link_telemetry.py",
     "tests/test_estimator_model.py",
+    "tests/test_client_core.py",
 )
 
 
@@ -59,6 +61,8 @@ FRAMES = "offboard/model/frames.py"
 ESTIMATOR_MODEL = "offboard/model/estimator.py"
 SETPOINTS = "offboard/link/setpoints.py"
 COMMANDER = "offboard/vehicle/commander.py"
+SAFETY = "offboard/client/safety.py"
+SUPERVISION = "offboard/client/supervision.py"
 MUTANTS = [
     # rigid-body coupling of Euler's equation, and the cancelled damping (decoupled_inputs)
     Mutant("coupling roll sign", INVERSION, "ixx * dp - (iyy - izz) * q * r", "ixx * dp + (iyy - izz) * q * r"),
@@ -276,6 +280,64 @@ MUTANTS = [
         FRAMES,
         'under a rotation)."""\n    return (p, -q, -r)',
         'under a rotation)."""\n    return (p, q, -r)',
+    ),
+    # the offboard client's safety monitors (what turns a flight into hold or land)
+    Mutant(
+        "tilt: pitch left out",
+        SAFETY,
+        "min(1.0, math.cos(roll) * math.cos(pitch))",
+        "min(1.0, math.cos(roll))",
+    ),
+    Mutant(
+        "tilt: no trip at once far beyond",
+        SAFETY,
+        "if tilt > self.limits.max_tilt + self.tilt_margin or t - self._tilt_since",
+        "if t - self._tilt_since",
+    ),
+    Mutant(
+        "tilt: persistence not restarted",
+        SAFETY,
+        "        else:\n            self._tilt_since = None",
+        "        else:\n            pass",
+    ),
+    Mutant("tracking watched in the take-off ramp", SAFETY, "if tracking and error >", "if error >"),
+    Mutant(
+        "finite: thrust alone",
+        SAFETY,
+        "values = (command.thrust, *command.torque, *command.attitude, *command.body_rates)",
+        "values = (command.thrust,)",
+    ),
+    Mutant("growth: a pause kept", SAFETY, "samples.clear()  # growth interrupted", "pass  # growth interrupted"),
+    Mutant(
+        "growth: no ratio",
+        SAFETY,
+        "and value >= self.min_ratio * max(v_first, 1e-12):",
+        ":",
+    ),
+    Mutant("growth: no floor", SAFETY, "and value > self.floor and", "and"),
+    Mutant(
+        "growth watched near the reference",
+        SAFETY,
+        "if contact_expected or error < self.growth_min_error:",
+        "if contact_expected:",
+    ),
+    Mutant(
+        "growth watched in the crawl",
+        SAFETY,
+        "if contact_expected or error < self.growth_min_error:",
+        "if error < self.growth_min_error:",
+    ),
+    Mutant(
+        "stale: vehicle clock ignored",
+        SUPERVISION,
+        "if state_behind is not None and state_behind > stale:",
+        "if False:",
+    ),
+    Mutant(
+        "stale: an estimator's stop read as link loss",
+        SUPERVISION,
+        "if link_silent is not None and state_silent - link_silent < STOPPED_TOGETHER:",
+        "if link_silent is not None:",
     ),
 ]
 
