@@ -78,3 +78,14 @@ def test_a_vehicle_held_up_above_the_ceiling_is_not_on_the_ground_but_its_land_d
     assert detector.ceiling == float("inf")
     detector.ceiling = 1.0
     assert detector.update(0.0, State(z=3.0), ReferencePoint(position=(0.0, 0.0, 2.0)), 0.5 * HOVER, True)
+
+
+def test_a_vehicle_that_follows_its_descent_on_little_thrust_is_not_on_the_ground():
+    """An updraft carries part of the weight: the descent is flown on 70 % of hover thrust and the
+    vehicle stays 2 cm above its reference, closer than the gap a ground that holds it opens."""
+    detector = TouchdownDetector(HOVER)
+    for k in range(250):
+        t = k * 0.008
+        z_ref = 0.5 - 0.25 * t
+        state = State(t=t, z=z_ref + 0.02, vz=-0.25)
+        assert not detector.update(t, state, ReferencePoint(position=(0.0, 0.0, z_ref)), 0.7 * HOVER, False), t

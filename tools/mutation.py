@@ -3,7 +3,7 @@ formula, each piece of the mock vehicle's rate loop (PX4's gyro filters, the lat
 the allocator feedback), of its estimator model, land detector and commander (failsafe,
 auto-disarm, arming), the attitude setpoint's lead, each frame map of the MAVLink boundary and
 each rule of the offboard client's safety monitors (tilt, tracking, finiteness, the Lyapunov
-growth watch, stale telemetry) in turn, and run the tests that should notice.
+growth watch, stale telemetry) and its touchdown detector in turn, and run the tests that should notice.
 
     .venv/bin/python tools/mutation.py [--list] [--only NAME,...] [--tests FILE,...]
 
@@ -42,6 +42,7 @@ TESTS = (
     "tests/test_link_telemetry.py",
     "tests/test_estimator_model.py",
     "tests/test_client_core.py",
+    "tests/test_client_landing.py",
 )
 
 
@@ -63,6 +64,7 @@ SETPOINTS = "offboard/link/setpoints.py"
 COMMANDER = "offboard/vehicle/commander.py"
 SAFETY = "offboard/client/safety.py"
 SUPERVISION = "offboard/client/supervision.py"
+LANDING = "offboard/client/landing.py"
 MUTANTS = [
     # rigid-body coupling of Euler's equation, and the cancelled damping (decoupled_inputs)
     Mutant("coupling roll sign", INVERSION, "ixx * dp - (iyy - izz) * q * r", "ixx * dp + (iyy - izz) * q * r"),
@@ -333,6 +335,13 @@ MUTANTS = [
         "if state_behind is not None and state_behind > stale:",
         "if False:",
     ),
+    # the client's touchdown detector: a touchdown declared in the air spools the motors down there
+    Mutant("touchdown: above the ceiling", LANDING, " and z <= memory[CEILING]", ""),
+    Mutant("touchdown: sinking ignored", LANDING, "(since == since and vz < memory[SPEED_THEN] - max_sink)", "False"),
+    Mutant("touchdown: no hold time", LANDING, "if t - since >= hold_time:", "if True:"),
+    Mutant("touchdown: thrust not asked", LANDING, " and thrust < thrust_ratio * hover_thrust", ""),
+    Mutant("touchdown: no gap", LANDING, "reference_z < z - gap and", "reference_z < z and"),
+    Mutant("touchdown: land detector ignored", LANDING, "if on_ground:", "if False:"),
     Mutant(
         "stale: an estimator's stop read as link loss",
         SUPERVISION,
