@@ -383,10 +383,19 @@ def test_parameter_protocol(server, peer):
     )
     reply = last(run(server, [peer], 0.04), "PARAM_VALUE")
     assert reply.param_id == "COM_OBL_RC_ACT" and as_int(reply.param_value) == 4
+    assert reply.param_type == mavlink.MAV_PARAM_TYPE_INT32  # an integer travels as one, bytewise
     assert server.autopilot.parameters["COM_OBL_RC_ACT"] == 4
     peer.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", math.nan, mavlink.MAV_PARAM_TYPE_REAL32)
     reply = last(run(server, [peer], 0.04), "PARAM_VALUE")
     assert reply.param_id == "MIS_TAKEOFF_ALT" and reply.param_value == 2.5
+    assert reply.param_type == mavlink.MAV_PARAM_TYPE_REAL32
+    # by index, as QGroundControl asks for the ones a list transfer lost
+    listed = {m.param_index: m.param_id for m in values}
+    assert sorted(listed) == list(range(len(values)))
+    for index in (0, len(values) // 2, len(values) - 1):
+        peer.mav.param_request_read_send(1, 1, b"", index)
+        reply = last(run(server, [peer], 0.04), "PARAM_VALUE")
+        assert (reply.param_index, reply.param_id) == (index, listed[index])
     peer.mav.param_request_read_send(1, 1, b"COM_OF_LOSS_T", -1)
     reply = last(run(server, [peer], 0.04), "PARAM_VALUE")
     assert reply.param_id == "COM_OF_LOSS_T" and abs(reply.param_value - 1.0) < 1e-6

@@ -1,9 +1,10 @@
 """Mutation check of the flying code: flip each coupling sign, Euler-rate term and Lyapunov
 formula, each piece of the mock vehicle's rate loop (PX4's gyro filters, the late rate setpoint,
 the allocator feedback), of its estimator model, land detector and commander (failsafe,
-auto-disarm, arming), the attitude setpoint's lead, each frame map of the MAVLink boundary and
-each rule of the offboard client's safety monitors (tilt, tracking, finiteness, the Lyapunov
-growth watch, stale telemetry) and its touchdown detector in turn, and run the tests that should notice.
+auto-disarm, arming), the attitude setpoint's lead, each frame map of the MAVLink boundary, the
+mock's parameter protocol and telemetry schedule, each rule of the offboard client's safety
+monitors (tilt, tracking, finiteness, the Lyapunov growth watch, stale telemetry) and of its
+touchdown detector in turn, and run the tests that should notice.
 
     .venv/bin/python tools/mutation.py [--list] [--only NAME,...] [--tests FILE,...]
 
@@ -43,6 +44,8 @@ TESTS = (
     "tests/test_estimator_model.py",
     "tests/test_client_core.py",
     "tests/test_client_landing.py",
+    "tests/test_vehicle_server.py",
+    "tests/test_link_stream.py",
 )
 
 
@@ -65,6 +68,8 @@ COMMANDER = "offboard/vehicle/commander.py"
 SAFETY = "offboard/client/safety.py"
 SUPERVISION = "offboard/client/supervision.py"
 LANDING = "offboard/client/landing.py"
+PARAM_PROTOCOL = "offboard/vehicle/param_protocol.py"
+SCHEDULE = "offboard/vehicle/telemetry_schedule.py"
 MUTANTS = [
     # rigid-body coupling of Euler's equation, and the cancelled damping (decoupled_inputs)
     Mutant("coupling roll sign", INVERSION, "ixx * dp - (iyy - izz) * q * r", "ixx * dp + (iyy - izz) * q * r"),
@@ -334,6 +339,36 @@ MUTANTS = [
         SUPERVISION,
         "if state_behind is not None and state_behind > stale:",
         "if False:",
+    ),
+    # the mock's parameter protocol and telemetry schedule (what PX4's peers rely on)
+    Mutant("param set: any type taken", PARAM_PROTOCOL, "if message.param_type != _WIRE_TYPE[spec.kind]:", "if False:"),
+    Mutant(
+        "param set: refused value unanswered",
+        PARAM_PROTOCOL,
+        "        server.broadcast(self.param_value(name))",
+        "        if not problem:\n            server.broadcast(self.param_value(name))",
+    ),
+    Mutant("param read: index ignored", PARAM_PROTOCOL, "if message.param_index >= 0:", "if False:"),
+    Mutant(
+        "param value: integers as floats",
+        PARAM_PROTOCOL,
+        "param_type = mavlink.MAV_PARAM_TYPE_INT32 if spec.kind == INT else mavlink.MAV_PARAM_TYPE_REAL32",
+        "param_type = mavlink.MAV_PARAM_TYPE_REAL32",
+    ),
+    Mutant(
+        "schedule: off the grid", SCHEDULE, "due = (math.floor(t / interval) + 1.0) * interval", "due = t + interval"
+    ),
+    Mutant(
+        "fitted rates: heartbeat slowed",
+        SCHEDULE,
+        "{mid: hz if mid in FIXED_RATE_IDS else hz * factor for",
+        "{mid: hz * factor for",
+    ),
+    Mutant(
+        "fitted rates: scaled up",
+        SCHEDULE,
+        "factor = min(1.0, max(0.0, bytes_per_second - fixed) / scaled)",
+        "factor = max(0.0, bytes_per_second - fixed) / scaled",
     ),
     # the client's touchdown detector: a touchdown declared in the air spools the motors down there
     Mutant("touchdown: above the ceiling", LANDING, " and z <= memory[CEILING]", ""),
