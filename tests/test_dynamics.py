@@ -10,7 +10,7 @@ from offboard.model import dynamics, frames
 from offboard.model.dynamics import Quadrotor, body_rate_derivative, euler_rate_derivative, rk4_step
 from offboard.model.params import load_params, preset_names
 from offboard.model.state import State
-from offboard.model.thrust import normalized_from_collective
+from offboard.model.thrust import normalized_from_collective, rotor_speed_from_thrust
 
 X500 = load_params("x500")
 
@@ -255,6 +255,17 @@ def test_ground_holds_at_rest_and_lets_it_lift_off_and_land():
     s = vehicle.state
     assert lifted_at > 0.5 and s.z == 0.0 and s.vz == 0.0 and vehicle.on_ground
     assert s.yaw == pytest.approx(1.0, abs=1e-9)
+
+
+def test_the_ground_levels_only_what_rests_on_it():
+    """Meeting the ground while the rotors push up harder than the weight is a bounce: the
+    vehicle keeps its attitude and rates instead of being set level on its legs."""
+    climb = normalized_from_collective(X500, 1.5 * X500.hover_thrust)
+    speed = rotor_speed_from_thrust(X500.thrust, 1.5 * X500.hover_thrust / 4)
+    vehicle = Quadrotor(X500, State(z=0.001, vz=-1.0, roll=0.2, p=0.5), ground=True, rotor_speeds=[speed] * 4)
+    vehicle.step([climb] * 4, steps=5)
+    s = vehicle.state
+    assert s.roll > 0.19 and s.p > 0.4 and not vehicle.on_ground
 
 
 def test_pitch_through_ninety_degrees_stays_finite():

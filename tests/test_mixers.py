@@ -163,3 +163,14 @@ def test_conversions_round_trip():
 def test_degenerate_geometry_is_refused():
     with pytest.raises(ValueError):
         quad_plus(0.0, 0.02, X500.thrust)
+
+
+def test_feasible_wrench_is_the_request_inside_the_limits_and_the_allocations_beyond_them():
+    mixer = mixer_for(X500)
+    hover = X500.hover_thrust
+    inside = mixer.feasible_wrench(hover, 0.1, -0.05, 0.02)
+    assert inside.feasible and inside[:4] == (hover, 0.1, -0.05, 0.02)
+    beyond = mixer.feasible_wrench(hover, 0.5, -0.3, 2.0)  # yaw far beyond what fits
+    assert not beyond.feasible
+    np.testing.assert_allclose(beyond[:4], mixer.allocate(hover, (0.5, -0.3, 2.0)).achieved, atol=1e-9)
+    assert beyond.torque_z < 2.0

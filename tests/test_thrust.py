@@ -74,3 +74,10 @@ def test_compiled_kernels_fly_the_formulas_python_calls(name):
     assert f_low <= thrusts.min() and thrusts.max() <= f_high + 1e-9
     # without drag the accelerometer's body z reads the plant's summed rotor thrust over the mass
     assert vehicle.specific_force_body()[2] == pytest.approx(thrusts.sum() / params.mass, rel=1e-12)
+
+
+def test_a_rotor_turning_backwards_gives_no_thrust_in_either_model():
+    for kind in (thrust.QUADRATIC, thrust.LINEAR):
+        assert thrust.thrust_of_speed(kind, 1e-5, 1000.0, 10.0, -50.0) >= 0.0
+    assert thrust.thrust_of_speed(thrust.LINEAR, 1e-5, 1000.0, 10.0, -50.0) == 0.0
+    assert thrust.thrust_of_speed(thrust.LINEAR, 1e-5, 1000.0, 10.0, 500.0) == 5.0

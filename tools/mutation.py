@@ -1,10 +1,11 @@
 """Mutation check of the flying code: flip each coupling sign, Euler-rate term and Lyapunov
-formula, each piece of the mock vehicle's rate loop (PX4's gyro filters, the late rate setpoint,
-the allocator feedback), of its estimator model, land detector and commander (failsafe,
-auto-disarm, arming), the attitude setpoint's lead, each frame map of the MAVLink boundary, the
-mock's parameter protocol and telemetry schedule, each rule of the offboard client's safety
-monitors (tilt, tracking, finiteness, the Lyapunov growth watch, stale telemetry) and of its
-touchdown detector in turn, and run the tests that should notice.
+formula, each term of the plant and of the mixer's priority, each piece of the mock vehicle's
+rate loop (PX4's gyro filters, the late rate setpoint, the allocator feedback), of its estimator
+model, land detector and commander (failsafe, auto-disarm, arming), the attitude setpoint's
+lead, each frame map of the MAVLink boundary, the mock's parameter protocol and telemetry
+schedule, each rule of the offboard client's safety monitors (tilt, tracking, finiteness, the
+Lyapunov growth watch, stale telemetry) and of its touchdown detector in turn, and run the tests
+that should notice.
 
     .venv/bin/python tools/mutation.py [--list] [--only NAME,...] [--tests FILE,...]
 
@@ -30,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+MAPPED_FOLDERS = ("mixers", "missions")  # top-level folders installed as offboard.mixers, offboard.missions
 TESTS = (
     "tests/test_inversion.py",
     "tests/test_lyapunov.py",
@@ -46,6 +48,9 @@ TESTS = (
     "tests/test_client_landing.py",
     "tests/test_vehicle_server.py",
     "tests/test_link_stream.py",
+    "tests/test_mixers.py",
+    "tests/test_thrust.py",
+    "tests/test_dynamics.py",
 )
 
 
@@ -70,6 +75,9 @@ SUPERVISION = "offboard/client/supervision.py"
 LANDING = "offboard/client/landing.py"
 PARAM_PROTOCOL = "offboard/vehicle/param_protocol.py"
 SCHEDULE = "offboard/vehicle/telemetry_schedule.py"
+PLANT = "offboard/model/kernels.py"
+MIXER = "mixers/mixer.py"
+THRUST = "offboard/model/thrust.py"
 MUTANTS = [
     # rigid-body coupling of Euler's equation, and the cancelled damping (decoupled_inputs)
     Mutant("coupling roll sign", INVERSION, "ixx * dp - (iyy - izz) * q * r", "ixx * dp + (iyy - izz) * q * r"),
@@ -340,6 +348,63 @@ MUTANTS = [
         "if state_behind is not None and state_behind > stale:",
         "if False:",
     ),
+    # the plant (the Newton-Euler model with its motors, what every simulated flight integrates)
+    Mutant("plant: rotor drag torque sign", PLANT, "tz -= spin * km * f", "tz += spin * km * f"),
+    Mutant("plant: roll torque arm", PLANT, "tx += ry * f", "tx += rx * f"),
+    Mutant(
+        "plant: one motor time constant",
+        PLANT,
+        "tau: float = P[_TAU_UP] if target > omega else P[_TAU_DOWN]",
+        "tau: float = P[_TAU_UP]",
+    ),
+    Mutant("plant: gyroscopic sign", PLANT, "- momentum * q + tx", "+ momentum * q + tx"),
+    Mutant("plant: no rotor reaction torque", PLANT, "* p * q - momentum_rate + tz", "* p * q + tz"),
+    Mutant(
+        "plant: drag pushes", PLANT, "(zx * thrust - kv * s[VEL] + force[0])", "(zx * thrust + kv * s[VEL] + force[0])"
+    ),
+    Mutant("plant: no angular damping", PLANT, "- kw * p + torque[0]", "+ torque[0]"),
+    Mutant(
+        "plant: quaternion rate",
+        PLANT,
+        "ds[QUAT + 1] = 0.5 * (qw * p + qy * r - qz * q)",
+        "ds[QUAT + 1] = 0.5 * (qw * p - qy * r + qz * q)",
+    ),
+    Mutant(
+        "ground: no lift-off",
+        PLANT,
+        "if vertical_force(s, P, force) > 0.0:\n        return 0.0  # lifting off",
+        "if False:\n        return 0.0  # lifting off",
+    ),
+    # the mixer's priority (collective and roll/pitch before yaw) and its rotor limits
+    Mutant(
+        "mixer: roll/pitch never scaled",
+        MIXER,
+        "if limit < beta:\n                    beta = limit",
+        "if False:\n                    beta = limit",
+    ),
+    Mutant(
+        "mixer: collective above the top", MIXER, "if t > t_high:\n        t = t_high", "if False:\n        t = t_high"
+    ),
+    Mutant(
+        "mixer: yaw never scaled",
+        MIXER,
+        "if limit < alpha:\n            alpha = limit",
+        "if False:\n            alpha = limit",
+    ),
+    Mutant("mixer: upper limit unchecked", MIXER, "if full[i] < f_min or full[i] > f_max:", "if full[i] < f_min:"),
+    Mutant(
+        "mixer: the request reported when clipped",
+        MIXER,
+        "    if inside:\n        return request[0], request[1], request[2], request[3], True",
+        "    if True:\n        return request[0], request[1], request[2], request[3], True",
+    ),
+    Mutant("thrust: command unclipped", THRUST, "clipped = 0.0 if u < 0.0 else 1.0 if u > 1.0 else u", "clipped = u"),
+    Mutant(
+        "thrust: linear model negative",
+        THRUST,
+        "return thrust_max * omega / omega_max if omega > 0.0 else 0.0",
+        "return thrust_max * omega / omega_max",
+    ),
     # the mock's parameter protocol and telemetry schedule (what PX4's peers rely on)
     Mutant("param set: any type taken", PARAM_PROTOCOL, "if message.param_type != _WIRE_TYPE[spec.kind]:", "if False:"),
     Mutant(
@@ -442,6 +507,10 @@ def main(argv=None) -> int:
                 )
             else:
                 shutil.copy2(source, tree / name)
+        for folder in MAPPED_FOLDERS:
+            # as installed (pyproject's package-dir); else the editable install's finder would
+            # import these from the worktree, and a mutant there would never run
+            (tree / "offboard" / folder).symlink_to(Path("..") / folder, target_is_directory=True)
         clean, summary = run_tests(tree, tests)
         if not clean:
             print(f"the tests fail without a mutant: {summary}")

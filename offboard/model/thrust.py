@@ -95,8 +95,8 @@ def command_of_speed(omega_low: float, omega_max: float, omega: float) -> float:
 
 
 # The same functions for numba kernels, inlined where they are called (a kernel that calls them
-# is recompiled when this file changes only if its own file changes too: numba keys a cache on
-# the caller's source; tests/test_thrust.py checks the kernels against these formulas).
+# compiles afresh when this file changes: offboard.model.kernel_cache; tests/test_thrust.py
+# checks the kernels against these formulas).
 thrust_of_speed_compiled = njit(inline="always")(thrust_of_speed)
 speed_of_thrust_compiled = njit(inline="always")(speed_of_thrust)
 speed_of_command_compiled = njit(inline="always")(speed_of_command)
