@@ -2,10 +2,10 @@
 formula, each term of the plant and of the mixer's priority, each piece of the mock vehicle's
 rate loop (PX4's gyro filters, the late rate setpoint, the allocator feedback), of its estimator
 model, land detector and commander (failsafe, auto-disarm, arming), the attitude setpoint's
-lead, each frame map of the MAVLink boundary, the mock's parameter protocol and telemetry
-schedule, each rule of the offboard client's safety monitors (tilt, tracking, finiteness, the
-Lyapunov growth watch, stale telemetry) and of its touchdown detector in turn, and run the tests
-that should notice.
+lead, each frame map of the MAVLink boundary and rule of its setpoint encoding and decoding, the
+mock's parameter protocol and telemetry schedule, each rule of the offboard client's safety
+monitors (tilt, tracking, finiteness, the Lyapunov growth watch, stale telemetry) and of its
+touchdown detector in turn, and run the tests that should notice.
 
     .venv/bin/python tools/mutation.py [--list] [--only NAME,...] [--tests FILE,...]
 
@@ -51,6 +51,7 @@ TESTS = (
     "tests/test_mixers.py",
     "tests/test_thrust.py",
     "tests/test_dynamics.py",
+    "tests/test_setpoint_decoding.py",
 )
 
 
@@ -78,6 +79,7 @@ SCHEDULE = "offboard/vehicle/telemetry_schedule.py"
 PLANT = "offboard/model/kernels.py"
 MIXER = "mixers/mixer.py"
 THRUST = "offboard/model/thrust.py"
+DECODING = "offboard/vehicle/setpoint_decoding.py"
 MUTANTS = [
     # rigid-body coupling of Euler's equation, and the cancelled damping (decoupled_inputs)
     Mutant("coupling roll sign", INVERSION, "ixx * dp - (iyy - izz) * q * r", "ixx * dp + (iyy - izz) * q * r"),
@@ -404,6 +406,50 @@ MUTANTS = [
         THRUST,
         "return thrust_max * omega / omega_max if omega > 0.0 else 0.0",
         "return thrust_max * omega / omega_max",
+    ),
+    # the setpoints on the wire: what the client encodes and the mock decodes
+    Mutant("encoder: no heading rate", SETPOINTS, "float(frames.yaw_rate_enu_to_ned(heading_rate)),", "0.0,"),
+    Mutant(
+        "encoder: no lead",
+        SETPOINTS,
+        "if loop is None or not all(math.isfinite(v) for v in rates):",
+        "if True:",
+    ),
+    Mutant(
+        "encoder: rates thrust linear in newtons",
+        SETPOINTS,
+        "return (float(p), float(q), float(r)), float(normalized_from_collective(params, command.thrust))",
+        "return (float(p), float(q), float(r)), float(command.thrust / params.max_collective_thrust)",
+    ),
+    Mutant(
+        "encoder: reference yaw rate in ENU",
+        SETPOINTS,
+        "float(frames.yaw_rate_enu_to_ned(reference.yaw_rate)),",
+        "float(reference.yaw_rate),",
+    ),
+    Mutant(
+        "decoder: yaw feed-forward when ignored",
+        DECODING,
+        "yaw_ff = feed_forward[2] if not mask & 4 else NAN",
+        "yaw_ff = feed_forward[2]",
+    ),
+    Mutant(
+        "decoder: heading frame not turned",
+        DECODING,
+        "position = heading_frame_to_enu(position, state.yaw)",
+        "position = position",
+    ),
+    Mutant("decoder: offset frames absolute", DECODING, "if frame != mavlink.MAV_FRAME_LOCAL_NED:", "if False:"),
+    Mutant("decoder: rates with some ignored", DECODING, "if mask & 7:\n        raise", "if False:\n        raise"),
+    Mutant("decoder: quaternion norm unchecked", DECODING, "if not frames.is_unit_quaternion(q):", "if False:"),
+    Mutant("decoder: thrust ignored taken", DECODING, "if mask & 64:", "if False:"),
+    Mutant("decoder: motor commands unbounded", DECODING, " or any(not 0.0 <= u <= 1.0 for u in controls)", ""),
+    Mutant("decoder: unused stick not centred", DECODING, "return centre / 1000.0", "return 0.0"),
+    Mutant(
+        "decoder: position yaw rate in NED",
+        DECODING,
+        "yaw_rate = frames.ned_to_enu((0.0, 0.0, message.yaw_rate))[2]",
+        "yaw_rate = message.yaw_rate",
     ),
     # the mock's parameter protocol and telemetry schedule (what PX4's peers rely on)
     Mutant("param set: any type taken", PARAM_PROTOCOL, "if message.param_type != _WIRE_TYPE[spec.kind]:", "if False:"),
