@@ -16,7 +16,9 @@ from offboard.control.px4_cascade import (
     AttitudeControl,
     PositionControl,
     RateControl,
+    body_z_to_attitude,
     constrain_xy,
+    filtered_derivative,
     limit_tilt,
 )
 from offboard.errors import InputError
@@ -409,3 +411,44 @@ built[1].attitude_setpoint(0.5)
     )
     assert count >= 5
     assert compiled_at_first_use == "none"
+
+
+def test_descent_is_limited_to_its_own_speed():
+    control = basic_position_control()
+    control.lim_vel_down = 0.5
+    assert run(control, position=(0.0, 0.0, 10.0))  # 10 m down
+    assert control.velocity_setpoint[2] == pytest.approx(-0.5)
+
+
+def test_the_vertical_integral_stops_where_the_thrust_is_at_its_limit_and_is_bounded_by_g():
+    control = PositionControl()  # PX4's defaults: MPC_Z_VEL_P_ACC 4, MPC_Z_VEL_I_ACC 2, MPC_THR_MIN 0.12
+    # asked to descend at 1.5 m/s while climbing at 0.5: the thrust sits at its minimum
+    control.update((0.0, 0.0, 5.0), (0.0, 0.0, 0.5), (0.0,) * 3, (0.0, 0.0, -20.0), (NAN,) * 3, (NAN,) * 3, 0.1)
+    assert control.thrust_setpoint[2] == pytest.approx(control.lim_thr_min)
+    assert control.integral[2] == 0.0
+    # within the thrust limits a large integral gain is bounded by one g
+    control.reset()
+    control.velocity_i = (0.4, 100.0)
+    control.update((0.0,) * 3, (0.0,) * 3, (0.0,) * 3, (NAN,) * 3, (0.0, 0.0, 1.0), (NAN,) * 3, 0.1)
+    assert control.thrust_setpoint[2] < control.lim_thr_max and control.integral[2] == pytest.approx(9.80665)
+
+
+def test_the_horizontal_integral_winds_up_only_by_what_the_tilt_limit_lets_through():
+    control = PositionControl()  # MPC_XY_VEL_P_ACC 1.8, MPC_XY_VEL_I_ACC 0.4, 45 deg of tilt
+    control.update((0.0,) * 3, (0.0,) * 3, (0.0,) * 3, (NAN,) * 3, (12.0, 0.0, 0.0), (NAN,) * 3, 0.1)
+    unlimited = 12.0 * 0.4 * 0.1  # the velocity error's share without the anti-windup
+    assert control.integral[0] < 0.5 * unlimited
+
+
+def test_an_upside_down_thrust_keeps_the_nose_to_the_front():
+    for yaw in (0.0, 1.0, -2.5):
+        q = body_z_to_attitude(0.2, 0.0, -1.0, yaw)
+        nose = frames.quaternion_rotate(q, (1.0, 0.0, 0.0))
+        assert nose[0] * math.cos(yaw) + nose[1] * math.sin(yaw) > 0.0
+
+
+def test_the_velocity_derivative_is_low_passed():
+    tau = 1.0 / (2.0 * math.pi * 5.0)  # MPC_VELD_LP 5 Hz
+    first = filtered_derivative((1.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.01, tau)
+    assert first[0] == pytest.approx(100.0 * 0.01 / (tau + 0.01))
+    assert filtered_derivative((1.0, 0.0, 0.0), None, (3.0, 0.0, 0.0), 0.01, tau) == (3.0, 0.0, 0.0)

@@ -1,11 +1,11 @@
 """Mutation check of the flying code: flip each coupling sign, Euler-rate term and Lyapunov
 formula, each term of the plant and of the mixer's priority, each piece of the mock vehicle's
-rate loop (PX4's gyro filters, the late rate setpoint, the allocator feedback), of its estimator
-model, land detector and commander (failsafe, auto-disarm, arming), the attitude setpoint's
-lead, each frame map of the MAVLink boundary and rule of its setpoint encoding and decoding, the
-mock's parameter protocol and telemetry schedule, each rule of the offboard client's safety
-monitors (tilt, tracking, finiteness, the Lyapunov growth watch, stale telemetry) and of its
-touchdown detector in turn, and run the tests that should notice.
+rate loop (PX4's gyro filters, the late rate setpoint, the allocator feedback), of its position
+controller, estimator model, land detector and commander (failsafe, auto-disarm, arming), the
+attitude setpoint's lead, each frame map of the MAVLink boundary and rule of its setpoint
+encoding and decoding, the mock's parameter protocol and telemetry schedule, each rule of the
+offboard client's safety monitors (tilt, tracking, finiteness, the Lyapunov growth watch, stale
+telemetry) and of its touchdown detector in turn, and run the tests that should notice.
 
     .venv/bin/python tools/mutation.py [--list] [--only NAME,...] [--tests FILE,...]
 
@@ -80,6 +80,8 @@ PLANT = "offboard/model/kernels.py"
 MIXER = "mixers/mixer.py"
 THRUST = "offboard/model/thrust.py"
 DECODING = "offboard/vehicle/setpoint_decoding.py"
+CONTROL_MATH = "offboard/control/px4_cascade/control_math.py"
+POSITION = "offboard/control/px4_cascade/position.py"
 MUTANTS = [
     # rigid-body coupling of Euler's equation, and the cancelled damping (decoupled_inputs)
     Mutant("coupling roll sign", INVERSION, "ixx * dp - (iyy - izz) * q * r", "ixx * dp + (iyy - izz) * q * r"),
@@ -406,6 +408,75 @@ MUTANTS = [
         THRUST,
         "return thrust_max * omega / omega_max if omega > 0.0 else 0.0",
         "return thrust_max * omega / omega_max",
+    ),
+    # PX4's position controller and its control math (the mock's hold, land, return and position mode)
+    Mutant(
+        "tilt not limited",
+        CONTROL_MATH,
+        "if angle > max_angle:\n        angle = max_angle",
+        "if False:\n        angle = max_angle",
+    ),
+    Mutant(
+        "constrain xy: the sum beyond the limit",
+        CONTROL_MATH,
+        "if math.sqrt(sx * sx + sy * sy) <= maximum:",
+        "if True:",
+    ),
+    Mutant(
+        "constrain xy: the priority part not kept",
+        CONTROL_MATH,
+        "if n0 >= maximum:\n        return v0x / n0 * maximum",
+        "if False:\n        return v0x / n0 * maximum",
+    ),
+    Mutant(
+        "body z attitude: inverted nose",
+        CONTROL_MATH,
+        "if zz < 0.0:  # upside down: nose to the front",
+        "if False:  # upside down: nose to the front",
+    ),
+    Mutant(
+        "add if not nan: NaN setpoint kept",
+        CONTROL_MATH,
+        "if not math.isfinite(setpoint):\n        return addition",
+        "if False:\n        return addition",
+    ),
+    Mutant("velocity derivative unfiltered", CONTROL_MATH, "alpha = dt / (tau + dt)", "alpha = 1.0"),
+    Mutant(
+        "position: climb unlimited",
+        POSITION,
+        "if vsz > lim_vel_up:\n        vsz = lim_vel_up",
+        "if False:\n        vsz = lim_vel_up",
+    ),
+    Mutant(
+        "position: descent unlimited",
+        POSITION,
+        "elif vsz < -lim_vel_down:\n        vsz = -lim_vel_down",
+        "elif False:\n        vsz = -lim_vel_down",
+    ),
+    Mutant(
+        "position: vertical anti-windup dropped",
+        POSITION,
+        "if (tz <= lim_thr_min and ez <= 0.0) or (tz >= lim_thr_max and ez >= 0.0):",
+        "if False:",
+    ),
+    Mutant(
+        "position: no vertical priority",
+        POSITION,
+        "if tz > tz_max:\n        tz = tz_max",
+        "if False:\n        tz = tz_max",
+    ),
+    Mutant("position: horizontal anti-windup dropped", POSITION, "arw = 2.0 / gain_vel_p_xy", "arw = 0.0"),
+    Mutant(
+        "position: z integral unbounded",
+        POSITION,
+        "if iz > ONE_G:\n        iz = ONE_G",
+        "if False:\n        iz = ONE_G",
+    ),
+    Mutant(
+        "position: collective not tilt-compensated",
+        POSITION,
+        "collective = (asz * (hover_thrust / ONE_G) + hover_thrust) / bz",
+        "collective = asz * (hover_thrust / ONE_G) + hover_thrust",
     ),
     # the setpoints on the wire: what the client encodes and the mock decodes
     Mutant("encoder: no heading rate", SETPOINTS, "float(frames.yaw_rate_enu_to_ned(heading_rate)),", "0.0,"),
