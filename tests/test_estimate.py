@@ -43,3 +43,27 @@ def test_an_estimator_reset_or_a_gap_restarts_the_comparison():
     assert jumped.vx == pytest.approx(1.25) and filt.offset == [0.0, 0.0, 0.0] and filt.restarts == 1
     after_gap = filt.update(State(t=last.t + 1.0, x=last.x + 6.0, vx=1.25))  # 1 s without samples
     assert after_gap.vx == pytest.approx(1.25) and filt.restarts == 2
+
+
+def test_the_offset_follows_the_mismatch_at_the_filters_time_constant_and_within_its_bound():
+    filt = ConsistentVelocity(time_constant=0.5)
+    offsets = []
+    for state in _stream(0.25, seconds=0.5):
+        filt.update(state)
+        offsets.append(filt.offset[0])
+    assert abs(offsets[1]) < 0.01  # one comparison in: a small step towards the bias
+    assert offsets[-1] == pytest.approx(-0.25 * (1.0 - math.exp(-1.0)), abs=0.02)  # one time constant
+    bounded = ConsistentVelocity(time_constant=0.5, max_offset=0.5)
+    for state in _stream(1.5, seconds=4.0):
+        bounded.update(state)
+    assert bounded.offset[0] == pytest.approx(-0.5)
+
+
+def test_an_accelerating_consistent_estimate_is_left_alone():
+    """The position's rate over a step is the mean of the velocities at its ends (the trapezoid
+    of a constant acceleration), not the newest one."""
+    filt = ConsistentVelocity(time_constant=0.5)
+    for k in range(250):
+        t = k * 0.008
+        filt.update(State(t=t, x=t * t, vx=2.0 * t))
+    assert abs(filt.offset[0]) < 1e-9

@@ -5,7 +5,8 @@ controller, estimator model, land detector and commander (failsafe, auto-disarm,
 attitude setpoint's lead, each frame map of the MAVLink boundary and rule of its setpoint
 encoding and decoding, the mock's parameter protocol and telemetry schedule, each rule of the
 offboard client's safety monitors (tilt, tracking, finiteness, the Lyapunov growth watch, stale
-telemetry) and of its touchdown detector in turn, and run the tests that should notice.
+telemetry), of its velocity filter and of its touchdown detector in turn, and run the tests that
+should notice.
 
     .venv/bin/python tools/mutation.py [--list] [--only NAME,...] [--tests FILE,...]
 
@@ -52,6 +53,7 @@ TESTS = (
     "tests/test_thrust.py",
     "tests/test_dynamics.py",
     "tests/test_setpoint_decoding.py",
+    "tests/test_estimate.py",
 )
 
 
@@ -82,6 +84,7 @@ THRUST = "offboard/model/thrust.py"
 DECODING = "offboard/vehicle/setpoint_decoding.py"
 CONTROL_MATH = "offboard/control/px4_cascade/control_math.py"
 POSITION = "offboard/control/px4_cascade/position.py"
+VELOCITY_FILTER = "offboard/estimate.py"
 MUTANTS = [
     # rigid-body coupling of Euler's equation, and the cancelled damping (decoupled_inputs)
     Mutant("coupling roll sign", INVERSION, "ixx * dp - (iyy - izz) * q * r", "ixx * dp + (iyy - izz) * q * r"),
@@ -408,6 +411,30 @@ MUTANTS = [
         THRUST,
         "return thrust_max * omega / omega_max if omega > 0.0 else 0.0",
         "return thrust_max * omega / omega_max",
+    ),
+    # the client's velocity filter (the estimate's velocity made consistent with its position)
+    Mutant(
+        "velocity filter: offset unbounded",
+        VELOCITY_FILTER,
+        "memory[OFFSET + axis] = bound if value > bound else -bound if value < -bound else value",
+        "memory[OFFSET + axis] = value",
+    ),
+    Mutant(
+        "velocity filter: a gap not a restart", VELOCITY_FILTER, "if not 0.0 < dt <= max_gap or", "if not 0.0 < dt or"
+    ),
+    Mutant(
+        "velocity filter: a reset not a restart",
+        VELOCITY_FILTER,
+        " or abs(mx) > max_mismatch or abs(my) > max_mismatch or abs(mz) > max_mismatch:",
+        ":",
+    ),
+    Mutant("velocity filter: rectangle rule", VELOCITY_FILTER, "- 0.5 * (vx + memory[LAST_VX])", "- vx"),
+    Mutant("velocity filter: unfiltered", VELOCITY_FILTER, "alpha = dt / (time_constant + dt)", "alpha = 1.0"),
+    Mutant(
+        "velocity filter: offset kept over a restart",
+        VELOCITY_FILTER,
+        "memory[OFFSET] = memory[OFFSET + 1] = memory[OFFSET + 2] = 0.0\n",
+        "\n",
     ),
     # PX4's position controller and its control math (the mock's hold, land, return and position mode)
     Mutant(
