@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from offboard.control import CONTROLLER_NAMES, default_gains, gains_model, make_controller
 from offboard.control.base import Command, Controller
+from offboard.control.channels import SATURATION, TANH, backstepping_step, lqi_step, sliding_step, soft_limit
 from offboard.control.common import (
     TorqueMap,
     attitude_from_acceleration,
@@ -453,3 +454,50 @@ def test_a_rate_loop_far_slower_than_px4s_still_gets_valid_default_gains(name):
         assert make_controller(name, slow, None, setpoint).gains.feedforward_lead == 0.5
     fast = default_gains(name, load_params("px4_sih"), "rates")
     assert fast["feedforward_lead"] == pytest.approx(0.075)
+
+
+def _along(step, t: float):
+    """A channel step on the smooth error e(t) = a sin(t) + b sin(3 t) and its derivatives."""
+    a, b = 0.02, 0.01
+    e = a * math.sin(t) + b * math.sin(3 * t)
+    e_dot = a * math.cos(t) + 3 * b * math.cos(3 * t)
+    e_ddot = -a * math.sin(t) - 9 * b * math.sin(3 * t)
+    return step(e, e_dot, e_ddot)
+
+
+@pytest.mark.parametrize(
+    "name, step",
+    [
+        (
+            "sliding mode, boundary layer",
+            lambda e, de, dde: sliding_step(2.0, 1.0, 0.5, 10.0, 0.03, SATURATION, e, de, dde)[:2],
+        ),
+        ("sliding mode, tanh", lambda e, de, dde: sliding_step(2.0, 1.0, 0.5, 10.0, 0.03, TANH, e, de, dde)[:2]),
+        (
+            "backstepping",
+            lambda e, de, dde: backstepping_step(3.0, 4.0, 0.0, 1.0, 0.03, 0.0, 0.0, e, de, dde, 0.0)[1:3],
+        ),
+        ("LQI", lambda e, de, dde: lqi_step(0.0, 4.0, 3.0, 1.0, 0.03, 1, 1, 1, 0, 0, 0, 0.0, e, de, dde, 0.0)[1:3]),
+    ],
+    ids=["sliding mode, boundary layer", "sliding mode, tanh", "backstepping", "LQI"],
+)
+def test_each_channels_u_dot_is_the_time_derivative_of_its_u(name, step):
+    """u' feeds the attitude targets' rates: it must be du/dt along the flight, here with the
+    velocity bound (max_rate 3 cm/s) bending the law."""
+    h = 1e-5
+    for t in np.linspace(0.0, 6.0, 25):
+        _, u_dot = _along(step, t)
+        numeric = (_along(step, t + h)[0] - _along(step, t - h)[0]) / (2 * h)
+        assert u_dot == pytest.approx(numeric, rel=1e-5, abs=1e-8), (name, t)
+
+
+def test_the_soft_limits_derivatives_are_those_of_the_bounded_value():
+    def bounded(t):
+        return soft_limit(2.0 * math.sin(t), 2.0 * math.cos(t), -2.0 * math.sin(t), 1.0)
+
+    h = 1e-5
+    for t in np.linspace(0.0, 6.0, 25):
+        y, y_dot, y_ddot = bounded(t)
+        assert abs(y) < 1.0
+        assert y_dot == pytest.approx((bounded(t + h)[0] - bounded(t - h)[0]) / (2 * h), rel=1e-6, abs=1e-9)
+        assert y_ddot == pytest.approx((bounded(t + h)[1] - bounded(t - h)[1]) / (2 * h), rel=1e-5, abs=1e-8)

@@ -1,12 +1,12 @@
 """Mutation check of the flying code: flip each coupling sign, Euler-rate term and Lyapunov
-formula, each term of the plant and of the mixer's priority, each piece of the mock vehicle's
-rate loop (PX4's gyro filters, the late rate setpoint, the allocator feedback), of its position
-controller, estimator model, land detector and commander (failsafe, auto-disarm, arming), the
-attitude setpoint's lead, each frame map of the MAVLink boundary and rule of its setpoint
-encoding and decoding, the mock's parameter protocol and telemetry schedule, each rule of the
-offboard client's safety monitors (tilt, tracking, finiteness, the Lyapunov growth watch, stale
-telemetry), of its velocity filter and of its touchdown detector in turn, and run the tests that
-should notice.
+formula, each term of the laws' channels, of the plant and of the mixer's priority, each piece
+of the mock vehicle's rate loop (PX4's gyro filters, the late rate setpoint, the allocator
+feedback), of its position controller, estimator model, land detector and commander (failsafe,
+auto-disarm, arming), the attitude setpoint's lead, each frame map of the MAVLink boundary and
+rule of its setpoint encoding and decoding, the mock's parameter protocol and telemetry
+schedule, each rule of the offboard client's safety monitors (tilt, tracking, finiteness, the
+Lyapunov growth watch, stale telemetry), of its velocity filter and of its touchdown detector in
+turn, and run the tests that should notice.
 
     .venv/bin/python tools/mutation.py [--list] [--only NAME,...] [--tests FILE,...]
 
@@ -54,6 +54,7 @@ TESTS = (
     "tests/test_dynamics.py",
     "tests/test_setpoint_decoding.py",
     "tests/test_estimate.py",
+    "tests/test_control_closed_loop.py",
 )
 
 
@@ -411,6 +412,36 @@ MUTANTS = [
         THRUST,
         "return thrust_max * omega / omega_max if omega > 0.0 else 0.0",
         "return thrust_max * omega / omega_max",
+    ),
+    # each channel's law (sections 4.1-4.3) beyond its Lyapunov function
+    Mutant(
+        "backstepping: integral unbounded",
+        CHANNELS,
+        "chi = limit if chi > limit else -limit if chi < -limit else chi",
+        "chi = chi",
+    ),
+    Mutant(
+        "backstepping: u' without c''",
+        CHANNELS,
+        "u_dot = c_ddot + e_dot + k2 * (c_dot + e_ddot)",
+        "u_dot = e_dot + k2 * (c_dot + e_ddot)",
+    ),
+    Mutant("backstepping: no e1 term", CHANNELS, "u = c_dot + e + k2 * e2", "u = c_dot + k2 * e2"),
+    Mutant(
+        "soft limit: second derivative",
+        CHANNELS,
+        "sech2 * (x_ddot - 2.0 * th * x_dot * x_dot / limit)",
+        "sech2 * x_ddot",
+    ),
+    Mutant("sliding: boundary layer without slope", CHANNELS, "f, slope = x, inv_boundary", "f, slope = x, 0.0"),
+    Mutant("sliding: no Q s", CHANNELS, "u = ce_dot + q * s + k * f", "u = ce_dot + k * f"),
+    Mutant("sliding: tanh slope", CHANNELS, "slope = (1.0 - f * f) * inv_boundary", "slope = inv_boundary"),
+    Mutant(
+        "LQI: integral unbounded", CHANNELS, "xi = limit if xi > limit else -limit if xi < -limit else xi", "xi = xi"
+    ),
+    Mutant("LQI: u' without c'", CHANNELS, "u_dot = kd * (c_dot + e_ddot)", "u_dot = kd * e_ddot"),
+    Mutant(
+        "LQI: integral sign", CHANNELS, "soft_limit((ki * xi + kp * e) / kd,", "soft_limit((-ki * xi + kp * e) / kd,"
     ),
     # the client's velocity filter (the estimate's velocity made consistent with its position)
     Mutant(
