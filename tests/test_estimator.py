@@ -14,6 +14,7 @@ from offboard.errors import InputError
 from offboard.missions import load_mission
 from offboard.model.params import load_params
 from offboard.model.state import State
+from offboard.model.wind import AIR_DENSITY, Wind
 from offboard.sim import SensorNoise, simulate
 
 X500 = load_params("x500")
@@ -114,3 +115,38 @@ def test_estimator_gains_are_validated_and_can_be_switched_off():
     command = law.update(0.0, State(z=2.0), FIGURE8.timeline().at(5.0)[1])
     assert math.isnan(command.mass_estimate)
     assert EstimatorGains().enabled
+
+
+def test_after_a_hold_the_estimator_waits_three_filter_time_constants_before_it_learns():
+    """Held still (the landing, the ground's contact) and for 3 / bandwidth after, while its
+    filters wash out what they took in, a heavier plant does not move the estimate; then it does."""
+    from offboard.model.dynamics import Quadrotor
+    from offboard.model.thrust import normalized_from_collective
+
+    plant = X500.with_changes(mass=2.4)
+    vehicle = Quadrotor(plant, State(z=10.0))
+    estimator = ForceEstimator(X500)  # bandwidth 4 rad/s: a wait of 0.75 s
+    hover = normalized_from_collective(plant, plant.mass * plant.gravity)
+    masses = []
+    for k in range(1000):  # 4 s: held for the first second
+        t = k * 0.004
+        estimator.held_still = t < 1.0
+        commands = [hover * (1.0 + 0.08 * math.sin(6.0 * t))] * 4
+        estimator.hold(commands)
+        vehicle.step(commands, 1e-3, steps=4)
+        s = vehicle.state
+        masses.append(estimator.update(0.004 if k else 0.0, s.roll, s.pitch, s.yaw, s.vx, s.vy, s.vz)[0])
+    assert all(m == X500.mass for m in masses[: int(1.7 / 0.004)])  # the hold and 0.7 s of its wait
+    assert masses[-1] == pytest.approx(plant.mass, rel=0.03)
+
+
+def test_in_a_steady_wind_the_force_is_read_with_its_sign_and_the_drag_it_makes_in_motion():
+    """A 6 m/s wind from the west pushes east: at hover the force estimate is the air's drag on
+    the vehicle (+2.2 N); flying the figure8 the drag estimate is the wind's linear share,
+    d/dv of 1/2 rho CdA (w - v)^2 at v = 0: 0.74 N/(m/s)."""
+    wind = Wind(velocity=(6.0, 0.0, 0.0), start=3.0)
+    push = 0.5 * AIR_DENSITY * wind.drag_area * 36.0
+    hover = simulate(load_mission("hover").replace(gains={}), setpoint="torques", wind=wind)
+    assert hover.column("force_est_x")[-1] == pytest.approx(push, rel=0.1)
+    flown = simulate(FIGURE8.replace(gains={}), setpoint="torques", wind=wind)
+    assert flown.column("drag_est_x")[-1] == pytest.approx(2.0 * push / 6.0, rel=0.1)

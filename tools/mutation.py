@@ -1,5 +1,5 @@
 """Mutation check of the flying code: flip each coupling sign, Euler-rate term and Lyapunov
-formula, each term of the laws' channels, of the plant and of the mixer's priority, each piece
+formula, each term of the laws' channels and online estimator, of the plant and of the mixer's priority, each piece
 of the mock vehicle's rate loop (PX4's gyro filters, the late rate setpoint, the allocator
 feedback), of its position controller, estimator model, land detector and commander (failsafe,
 auto-disarm, arming), the attitude setpoint's lead, each frame map of the MAVLink boundary and
@@ -55,6 +55,7 @@ TESTS = (
     "tests/test_setpoint_decoding.py",
     "tests/test_estimate.py",
     "tests/test_control_closed_loop.py",
+    "tests/test_estimator.py",
 )
 
 
@@ -86,6 +87,7 @@ DECODING = "offboard/vehicle/setpoint_decoding.py"
 CONTROL_MATH = "offboard/control/px4_cascade/control_math.py"
 POSITION = "offboard/control/px4_cascade/position.py"
 VELOCITY_FILTER = "offboard/estimate.py"
+ONLINE_ESTIMATOR = "offboard/control/estimator.py"
 MUTANTS = [
     # rigid-body coupling of Euler's equation, and the cancelled damping (decoupled_inputs)
     Mutant("coupling roll sign", INVERSION, "ixx * dp - (iyy - izz) * q * r", "ixx * dp + (iyy - izz) * q * r"),
@@ -442,6 +444,36 @@ MUTANTS = [
     Mutant("LQI: u' without c'", CHANNELS, "u_dot = kd * (c_dot + e_ddot)", "u_dot = kd * e_ddot"),
     Mutant(
         "LQI: integral sign", CHANNELS, "soft_limit((ki * xi + kp * e) / kd,", "soft_limit((-ki * xi + kp * e) / kd,"
+    ),
+    # the laws' online estimator of mass, drag and force (recursive least squares)
+    Mutant("online estimator: gravity left out", ONLINE_ESTIMATOR, "phi[0] = az + g", "phi[0] = az"),
+    Mutant("online estimator: force sign", ONLINE_ESTIMATOR, "phi[4] = -1.0", "phi[4] = 1.0"),
+    Mutant(
+        "online estimator: no forgetting", ONLINE_ESTIMATOR, "grow = math.exp(0.5 * forget_rate * dt)", "grow = 1.0"
+    ),
+    Mutant(
+        "online estimator: learns while held",
+        ONLINE_ESTIMATOR,
+        "if not learn:\n        # what the filters",
+        "if False:\n        # what the filters",
+    ),
+    Mutant(
+        "online estimator: no wait after a hold",
+        ONLINE_ESTIMATOR,
+        "if state[1] > 0.0:\n        state[1] -= dt\n        return",
+        "if False:\n        state[1] -= dt\n        return",
+    ),
+    Mutant(
+        "online estimator: mass unbounded",
+        ONLINE_ESTIMATOR,
+        "theta[0] = min(max(theta[0], limits[0]), limits[1])",
+        "theta[0] = theta[0]",
+    ),
+    Mutant(
+        "online estimator: thrust at the interval's end",
+        ONLINE_ESTIMATOR,
+        "state[2] += alpha * (0.5 * (yx + state[8]) - state[2])",
+        "state[2] += alpha * (yx - state[2])",
     ),
     # the client's velocity filter (the estimate's velocity made consistent with its position)
     Mutant(
