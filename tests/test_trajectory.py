@@ -210,3 +210,16 @@ def test_random_waypoints_keep_the_limits_and_end_at_the_last_point(points, prof
     for k in range(801):
         p = w.at(w.duration * k / 800)
         assert math.hypot(*p.velocity) <= 2.5 * 1.01 and math.hypot(*p.acceleration) <= 4.0 * 1.01
+
+
+def test_a_path_or_transition_asked_past_its_ends_holds_them():
+    """A late or early sample (a timeline's rounding, a detour resuming) gets the end state,
+    not the curve continued."""
+    figure8 = Figure8((0.0, 0.0, 2.0), period=8.0, cycles=1.25)
+    assert figure8.at(figure8.duration + 3.0) == figure8.at(figure8.duration)
+    assert figure8.at(-1.0) == figure8.at(0.0)
+    start = ReferencePoint(position=(0.0, 0.0, 2.0))
+    end = ReferencePoint(position=(1.0, 0.0, 2.0), velocity=(0.5, 0.0, 0.0))
+    transition = Transition(start, end, 3.0)
+    assert transition.at(4.0) == transition.at(3.0)
+    assert transition.at(-0.5) == transition.at(0.0)

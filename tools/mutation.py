@@ -1,12 +1,12 @@
 """Mutation check of the flying code: flip each coupling sign, Euler-rate term and Lyapunov
-formula, each term of the laws' channels and online estimator, of the plant and of the mixer's priority, each piece
-of the mock vehicle's rate loop (PX4's gyro filters, the late rate setpoint, the allocator
-feedback), of its position controller, estimator model, land detector and commander (failsafe,
-auto-disarm, arming), the attitude setpoint's lead, each frame map of the MAVLink boundary and
-rule of its setpoint encoding and decoding, the mock's parameter protocol and telemetry
-schedule, each rule of the offboard client's safety monitors (tilt, tracking, finiteness, the
-Lyapunov growth watch, stale telemetry), of its velocity filter and of its touchdown detector in
-turn, and run the tests that should notice.
+formula, each term of the laws' channels and online estimator, of the references they fly, of
+the plant and of the mixer's priority, each piece of the mock vehicle's rate loop (PX4's gyro
+filters, the late rate setpoint, the allocator feedback), of its position controller, estimator
+model, land detector and commander (failsafe, auto-disarm, arming), the attitude setpoint's
+lead, each frame map of the MAVLink boundary and rule of its setpoint encoding and decoding, the
+mock's parameter protocol and telemetry schedule, each rule of the offboard client's safety
+monitors (tilt, tracking, finiteness, the Lyapunov growth watch, stale telemetry), of its
+velocity filter and of its touchdown detector in turn, and run the tests that should notice.
 
     .venv/bin/python tools/mutation.py [--list] [--only NAME,...] [--tests FILE,...]
 
@@ -56,6 +56,8 @@ TESTS = (
     "tests/test_estimate.py",
     "tests/test_control_closed_loop.py",
     "tests/test_estimator.py",
+    "tests/test_trajectory.py",
+    "tests/test_trajectory_bounds.py",
 )
 
 
@@ -88,6 +90,8 @@ CONTROL_MATH = "offboard/control/px4_cascade/control_math.py"
 POSITION = "offboard/control/px4_cascade/position.py"
 VELOCITY_FILTER = "offboard/estimate.py"
 ONLINE_ESTIMATOR = "offboard/control/estimator.py"
+FIGURE8 = "offboard/trajectory/figure8.py"
+TRANSITION = "offboard/trajectory/transition.py"
 MUTANTS = [
     # rigid-body coupling of Euler's equation, and the cancelled damping (decoupled_inputs)
     Mutant("coupling roll sign", INVERSION, "ixx * dp - (iyy - izz) * q * r", "ixx * dp + (iyy - izz) * q * r"),
@@ -474,6 +478,28 @@ MUTANTS = [
         ONLINE_ESTIMATOR,
         "state[2] += alpha * (0.5 * (yx + state[8]) - state[2])",
         "state[2] += alpha * (yx - state[2])",
+    ),
+    # the references the laws fly (their derivatives feed the laws' feed-forward)
+    Mutant("figure8: jerk sign", FIGURE8, "(-kx[3] * cx, -ky[3] * cy, 0.0),", "(kx[3] * cx, ky[3] * cy, 0.0),"),
+    Mutant("figure8: snap sign of y", FIGURE8, "(kx[4] * sx, ky[4] * sy, 0.0),", "(kx[4] * sx, -ky[4] * sy, 0.0),"),
+    Mutant(
+        "figure8: y at the base frequency",
+        FIGURE8,
+        "sy, cy = math.sin(2.0 * phase), math.cos(2.0 * phase)",
+        "sy, cy = math.sin(phase), math.cos(phase)",
+    ),
+    Mutant("figure8: speed bound", FIGURE8, "w * math.hypot(ax, 2.0 * ay),", "w * math.hypot(ax, ay),"),
+    Mutant(
+        "figure8: runs on past its end",
+        FIGURE8,
+        "t = 0.0 if t < 0.0 else (self.duration if t > self.duration else t)",
+        "t = 0.0 if t < 0.0 else t",
+    ),
+    Mutant(
+        "transition: runs on past its end",
+        TRANSITION,
+        "s = 0.0 if s < 0.0 else (1.0 if s > 1.0 else s)",
+        "s = 0.0 if s < 0.0 else s",
     ),
     # the client's velocity filter (the estimate's velocity made consistent with its position)
     Mutant(
