@@ -3,6 +3,8 @@ statistics, seeds, the mission key and the CLI options, and its push on a flight
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -162,3 +164,21 @@ def test_an_updraft_that_holds_the_vehicle_up_is_no_touchdown(tmp_path):
     lifted = simulate(mission, wind=Wind(velocity=(0.0, 0.0, 6.0), start=1.0, rise=0.2, drag_area=1.0))
     assert lifted.meta["touchdown"] is None
     assert lifted.column("z")[-1] > 3.0 and lifted.column("t")[-1] >= lifted.meta["duration"] - 0.01
+
+
+@pytest.mark.slow
+def test_the_longitudinal_gust_blows_along_the_wind_and_the_lateral_across_it():
+    """Dryden's longitudinal gust (a first-order forming filter) keeps e^-1 of its correlation
+    one length scale downwind, the lateral one (second order) half as much: with the wind from
+    the south, the north component is the longitudinal one."""
+    field = WindField(WindSpec(velocity=(0.0, 20.0, 0.0), turbulence="moderate"), seed=1)
+    samples = field.air_velocities(np.arange(60000) * TURBULENCE_DT)
+    lag = int(round(field.lengths[0] / 20.0 / TURBULENCE_DT))
+
+    def correlation(x):
+        x = x - x.mean()
+        return float(np.dot(x[:-lag], x[lag:]) / np.dot(x, x))
+
+    along, across = correlation(samples[:, 1]), correlation(samples[:, 0])
+    assert along == pytest.approx(math.exp(-1.0), abs=0.08)
+    assert across < 0.25 and along - across > 0.12

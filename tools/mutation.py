@@ -1,12 +1,13 @@
 """Mutation check of the flying code: flip each coupling sign, Euler-rate term and Lyapunov
 formula, each term of the laws' channels and online estimator, of the references they fly, of
-the plant and of the mixer's priority, each piece of the mock vehicle's rate loop (PX4's gyro
-filters, the late rate setpoint, the allocator feedback), of its position controller, estimator
-model, land detector and commander (failsafe, auto-disarm, arming), the attitude setpoint's
-lead, each frame map of the MAVLink boundary and rule of its setpoint encoding and decoding, the
-mock's parameter protocol and telemetry schedule, each rule of the offboard client's safety
-monitors (tilt, tracking, finiteness, the Lyapunov growth watch, stale telemetry), of its
-velocity filter and of its touchdown detector in turn, and run the tests that should notice.
+the wind, of the plant and of the mixer's priority, each piece of the mock vehicle's rate loop
+(PX4's gyro filters, the late rate setpoint, the allocator feedback), of its position
+controller, estimator model, land detector and commander (failsafe, auto-disarm, arming), the
+attitude setpoint's lead, each frame map of the MAVLink boundary and rule of its setpoint
+encoding and decoding, the mock's parameter protocol and telemetry schedule, each rule of the
+offboard client's safety monitors (tilt, tracking, finiteness, the Lyapunov growth watch, stale
+telemetry), of its velocity filter and of its touchdown detector in turn, and run the tests that
+should notice.
 
     .venv/bin/python tools/mutation.py [--list] [--only NAME,...] [--tests FILE,...]
 
@@ -58,6 +59,7 @@ TESTS = (
     "tests/test_estimator.py",
     "tests/test_trajectory.py",
     "tests/test_trajectory_bounds.py",
+    "tests/test_wind.py",
 )
 
 
@@ -92,6 +94,7 @@ VELOCITY_FILTER = "offboard/estimate.py"
 ONLINE_ESTIMATOR = "offboard/control/estimator.py"
 FIGURE8 = "offboard/trajectory/figure8.py"
 TRANSITION = "offboard/trajectory/transition.py"
+WIND = "offboard/model/wind.py"
 MUTANTS = [
     # rigid-body coupling of Euler's equation, and the cancelled damping (decoupled_inputs)
     Mutant("coupling roll sign", INVERSION, "ixx * dp - (iyy - izz) * q * r", "ixx * dp + (iyy - izz) * q * r"),
@@ -500,6 +503,15 @@ MUTANTS = [
         TRANSITION,
         "s = 0.0 if s < 0.0 else (1.0 if s > 1.0 else s)",
         "s = 0.0 if s < 0.0 else s",
+    ),
+    # the wind: the air's drag on the vehicle and the turbulence's axes
+    Mutant("wind: drag of the air alone", WIND, "rx, ry, rz = wx - vx, wy - vy, wz - vz", "rx, ry, rz = wx, wy, wz"),
+    Mutant("wind: no linear share", WIND, "return (k * rx + linear_drag * wx,", "return (k * rx,"),
+    Mutant(
+        "turbulence: longitudinal along x",
+        WIND,
+        "np.column_stack((u * ex - v * ey, u * ey + v * ex, w))",
+        "np.column_stack((u, v, w))",
     ),
     # the client's velocity filter (the estimate's velocity made consistent with its position)
     Mutant(
