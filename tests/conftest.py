@@ -53,7 +53,7 @@ def pytest_configure(config):
     """Under pytest-xdist the controller has numba's kernels compiled once before the workers
     start. On a cold cache (a fresh clone) every worker, and every command a test starts before
     the cache is written, would compile the same kernels at once, 15-25 s of CPU each, while the
-    first real-time flights run beside them. On a warm cache this takes about 2 s."""
+    first real-time flights run beside them. On a warm cache this takes about 3 s."""
     if hasattr(config, "workerinput") or not config.pluginmanager.hasplugin("xdist"):
         return
     if not config.getoption("numprocesses", None):

@@ -106,7 +106,7 @@ KERNEL_PACKAGE = {
     "unrelated.py": "NOTE = 'not imported by a kernel'\n",
 }
 CALL_OUTER = """
-import os, sys
+import os
 import kpkg.outer
 from offboard.model.jit import load_kernels
 load_kernels()
@@ -125,7 +125,8 @@ def test_a_cached_kernel_recompiles_when_a_file_compiled_into_it_changes_and_onl
     package.mkdir()
     for name, text in KERNEL_PACKAGE.items():
         (package / name).write_text(text)
-    environment = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"), PYTHONPATH=str(tmp_path))
+    path = os.pathsep.join(p for p in (str(tmp_path), os.environ.get("PYTHONPATH", "")) if p)
+    environment = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"), PYTHONPATH=path)
 
     def run() -> list[str]:
         done = subprocess.run(
