@@ -5,6 +5,7 @@ a broker that is down, comes up later or goes away, while offer() keeps returnin
 from __future__ import annotations
 
 import asyncio
+import json
 import signal
 import socket
 import subprocess
@@ -537,3 +538,35 @@ async def test_a_late_puback_keeps_the_connection_and_the_ack():
     assert bridge.stats.publish_timeouts == 1
     with pytest.raises(aiomqtt.MqttError):
         await bridge._publish(SlowClient(aiomqtt.MqttError("Disconnected")), "t/ack", {"id": "a"}, qos=1)
+
+
+async def test_an_ack_queued_while_a_publish_waits_goes_out_before_close_returns():
+    """The command that ends a flight is acked while the bridge is inside a slow telemetry
+    publish, and close() follows at once: the last pass still sends the ack, then the events."""
+    published: list[str] = []
+    release = asyncio.Event()
+
+    class BackedUpClient:
+        async def publish(self, topic, payload, **kwargs):
+            if topic.endswith("/telemetry"):
+                await release.wait()
+            published.append(topic)
+
+    bridge = MqttBridge("mqtt://127.0.0.1:1", system_id=3)
+    bridge._samples.append({"t": 0.0})
+    receiver = asyncio.get_running_loop().create_task(asyncio.sleep(60.0))
+    loop = asyncio.get_running_loop().create_task(bridge._publish_loop(BackedUpClient(), receiver))
+    try:
+        for _ in range(100):  # bounded: the loop is inside the telemetry publish within a few ticks
+            if not bridge._samples:
+                break
+            await asyncio.sleep(0.01)
+        bridge.inbox.handle(json.dumps({"command": "land", "id": "last"}).encode())
+        bridge.event("abort", reason="remote command 'land' over MQTT")
+        bridge._closing = True
+        release.set()
+        await asyncio.wait_for(loop, 5.0)
+    finally:
+        receiver.cancel()
+        loop.cancel()
+    assert published == ["quad-offboard/3/telemetry", "quad-offboard/3/command/ack", "quad-offboard/3/events"]

@@ -315,6 +315,10 @@ class MqttBridge:
     async def _publish_loop(self, client: aiomqtt.Client, receiver: asyncio.Task) -> None:
         idle = min(0.02, self.period / 2.0)
         while True:
+            # read before the queues are drained, so that the last pass starts after close(): what
+            # was queued while a publish of the pass before waited (a backed-up socket), such as
+            # the ack of the command that ended the flight, still goes out
+            closing = self._closing
             if receiver.done():  # the connection is gone (the receiver saw it first)
                 receiver.result()
                 raise aiomqtt.MqttError("connection lost")
@@ -334,7 +338,7 @@ class MqttBridge:
                 # retained: a monitor that subscribes later sees each vehicle's newest sample at once
                 if await self._publish(client, self.topic_telemetry, record, qos=0, retain=True):
                     self.stats.published += 1
-            if self._closing:
+            if closing:
                 return
             await asyncio.sleep(idle)
 
