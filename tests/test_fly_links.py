@@ -161,13 +161,14 @@ def test_fly_over_a_pseudo_terminal_pair_then_over_tcp_through_a_dropped_connect
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
     with NullModem() as modem:
-        # at 2x, not the other tests' 4x: at 4x a quarter of a wall second without a sample on a
-        # loaded machine is already a second of stale telemetry
-        vehicle = _Vehicle(tmp_path, "--serial", f"{modem.ends[1]}:921600", "--tcp", str(port), speed=2.0)
+        # in real time, not the other tests' 4x: the serial bytes pass through a relay thread, and
+        # on a loaded machine (CI, beside PX4 SITL) a wall second of that thread's starvation at
+        # 2x was two seconds of stale telemetry
+        vehicle = _Vehicle(tmp_path, "--serial", f"{modem.ends[1]}:921600", "--tcp", str(port), speed=1.0)
         proxy = None
         try:
             serial_run, serial_summary = _fly(tmp_path / "serial", f"serial://{modem.ends[0]}")
-            proxy = _DroppingProxy(port, drop_after=1.0)  # 2 vehicle seconds after arming: taking off
+            proxy = _DroppingProxy(port, drop_after=2.0)  # 2 s after arming: taking off
             tcp_run, tcp_summary = _fly(tmp_path / "tcp", f"tcp://127.0.0.1:{proxy.port}")
         finally:
             if proxy is not None:
@@ -189,12 +190,14 @@ def test_fly_over_a_pseudo_terminal_pair_then_over_tcp_through_a_dropped_connect
 def test_fly_over_a_57600_baud_line_asks_for_what_fits(tmp_path):
     """A telemetry radio's rate (in real time: at --speed 4 the line would be a quarter of it)."""
     with NullModem(baud=57600) as modem:
+        opened = time.monotonic()
         vehicle = _Vehicle(tmp_path, "--serial", f"{modem.ends[1]}:57600", speed=1.0)
         try:
             result, summary = _fly(tmp_path, f"serial://{modem.ends[0]}:57600")
         finally:
             out = vehicle.stop()
         carried = modem.carried
+        line_open = time.monotonic() - opened
     assert result.returncode == 0, result.stderr[-2000:] + out
     said = re.search(r"57600-baud link carries the estimate at ([0-9.]+) Hz of the 250 Hz", result.stderr)
     assert said, result.stderr[-2000:]
@@ -224,9 +227,9 @@ def test_fly_over_a_57600_baud_line_asks_for_what_fits(tmp_path):
     late = [(kind, size) for stamp, kind, size in frames if stamp >= middle]
     unread = sum(size for kind, size in late if kind not in kept)
     assert unread <= 0.05 * sum(size for _, size in late), sorted({kind for kind, _ in late} - kept)
-    # the relay carried no more than the line allows over the flight
-    wall = summary["meta"]["flight_time"] + 5.0
-    assert carried[1] / wall < 5760
+    # the line was a 57600-baud one: no more than 5760 bytes a second (and one tick's burst) in all
+    # the wall time it was open, the start-ups of both ends included
+    assert carried[1] <= 5760 * line_open + 64, f"{carried[1]} bytes in {line_open:.1f} s"
 
 
 @pytest.mark.parametrize(
