@@ -126,7 +126,12 @@ def test_a_cached_kernel_recompiles_when_a_file_compiled_into_it_changes_and_onl
     for name, text in KERNEL_PACKAGE.items():
         (package / name).write_text(text)
     path = os.pathsep.join(p for p in (str(tmp_path), os.environ.get("PYTHONPATH", "")) if p)
-    environment = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"), PYTHONPATH=path)
+    # no bytecode caches: the edits below keep each file's size and can fall within one second of
+    # the last, and Python would then import the old constant from its .pyc (which is not numba's
+    # cache, the subject here)
+    environment = dict(
+        os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"), PYTHONPATH=path, PYTHONDONTWRITEBYTECODE="1"
+    )
 
     def run() -> list[str]:
         done = subprocess.run(
