@@ -189,15 +189,15 @@ def test_fly_over_a_pseudo_terminal_pair_then_over_tcp_through_a_dropped_connect
 
 def test_fly_over_a_57600_baud_line_asks_for_what_fits(tmp_path):
     """A telemetry radio's rate (in real time: at --speed 4 the line would be a quarter of it)."""
+    opened = time.monotonic()
     with NullModem(baud=57600) as modem:
-        opened = time.monotonic()
         vehicle = _Vehicle(tmp_path, "--serial", f"{modem.ends[1]}:57600", speed=1.0)
         try:
             result, summary = _fly(tmp_path, f"serial://{modem.ends[0]}:57600")
         finally:
             out = vehicle.stop()
         carried = modem.carried
-        line_open = time.monotonic() - opened
+    line_open = time.monotonic() - opened  # the relay's whole life: it carried nothing before or after
     assert result.returncode == 0, result.stderr[-2000:] + out
     said = re.search(r"57600-baud link carries the estimate at ([0-9.]+) Hz of the 250 Hz", result.stderr)
     assert said, result.stderr[-2000:]
