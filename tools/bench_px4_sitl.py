@@ -45,13 +45,27 @@ MAIN_SEGMENTS = {
 }
 
 
-def _segment_errors(log_dir: Path, segments) -> list[float]:
-    errors = []
+# for a mission file of another name (a tuned copy of figure8, a user's own): the main segments
+# of the first of these kinds it flies
+KINDS_BY_DEMAND = ("figure8", "circle", "waypoints", "step", "hover")
+
+
+def main_segments(label: str, flown: set[str]) -> tuple[str, ...]:
+    """The segments a flight is judged on: a bundled mission's main ones, else those of the most
+    demanding bundled kind among the segments ``flown``, else all but the take-off and landing."""
+    if label in MAIN_SEGMENTS:
+        return MAIN_SEGMENTS[label]
+    for kind in KINDS_BY_DEMAND:
+        if flown & set(MAIN_SEGMENTS[kind]):
+            return MAIN_SEGMENTS[kind]
+    return tuple(sorted(flown - {"takeoff", "land"}))
+
+
+def _segment_errors(log_dir: Path, label: str) -> list[float]:
     with open(log_dir / "flight.csv", newline="") as handle:
-        for row in csv.DictReader(handle):
-            if row["segment"] in segments:
-                errors.append(float(row["error"]))
-    return errors
+        rows = [(row["segment"], float(row["error"])) for row in csv.DictReader(handle)]
+    segments = main_segments(label, {segment for segment, _ in rows})
+    return [error for segment, error in rows if segment in segments]
 
 
 def _label(mission: str) -> str:
@@ -96,7 +110,7 @@ def fly_once(job: dict, instance: int, speed: float, workdir: Path) -> dict:
     if not flight.meta:
         return {**result, "reason": flight.reason}
     meta = flight.meta
-    errors = _segment_errors(log_dir, MAIN_SEGMENTS[job["mission_label"]])
+    errors = _segment_errors(log_dir, job["mission_label"])
     result.update(
         reason=flight.reason,
         rmse=math.sqrt(sum(e * e for e in errors) / len(errors)) if errors else math.nan,
