@@ -443,6 +443,26 @@ def test_a_slow_rate_loop_gives_every_law_the_same_linearised_position_feedback(
     assert make_controller(name, sih).gains.x == make_controller(name, X500).gains.x
 
 
+def test_sliding_mode_through_a_slow_rate_loop_stays_linear_over_the_estimates_wander():
+    """x and y keep the scheduled stiffness for position errors up to LAYER_POSITION_ERROR at rest
+    (inside the boundary layer), and beyond it the reaching law pushes with K >= 1 m/s^2."""
+    from offboard.control.sliding_mode import LAYER_POSITION_ERROR
+
+    sih = load_params("px4_sih")
+    for setpoint in ("rates", "attitude"):
+        law = make_controller("sliding_mode", sih, setpoint=setpoint)
+        channel = law.channels["x"]
+        channel.reset()
+        stiffness = channel.step(1e-4, 0.0, 0.0, 0.0)[0] / 1e-4
+        wander = 0.95 * LAYER_POSITION_ERROR
+        channel.reset()
+        # within 3 %: the surface's soft bound on c e (max_rate) bends it by 2 % there; a 4 cm layer
+        # would leave it a third softer
+        assert channel.step(wander, 0.0, 0.0, 0.0)[0] / wander == pytest.approx(stiffness, rel=0.03)
+        gains = law.gains.x
+        assert gains.boundary == pytest.approx(gains.c * LAYER_POSITION_ERROR) and gains.k >= 1.0
+
+
 @pytest.mark.parametrize("name", ["backstepping", "sliding_mode", "feedback_linearization"])
 def test_a_rate_loop_far_slower_than_px4s_still_gets_valid_default_gains(name):
     # at tau 0.75 s the scheduled position feedback is softer than backstepping's channel can be

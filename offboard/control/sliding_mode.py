@@ -94,18 +94,31 @@ def vehicle_defaults(params: VehicleParams, setpoint: str | None = None) -> dict
     )
 
 
+# Through a slow rate loop the x and y boundary layers hold position errors up to this at rest
+# (|s| = c |e|). Inside its layer a channel is the linearised feedback it is scheduled to; outside,
+# its stiffness falls towards Q. What a rates or attitude setpoint flies against on PX4 is EKF2's
+# estimate, whose wander on SITL SIH (5-15 cm in a figure-8) took a 4 cm layer (the time-scaled
+# torque-level width) outside most of the time: a softer loop than the other laws', with a tail.
+# With this layer, 10 PX4 SITL figure-8s paired flight for flight: RMSE lower in 8 of 10 in
+# attitude mode and 9 of 10 in rates mode, by a median 1.2 and 1.3 cm. The wider layer also
+# raises K, the reaching law's push against a bounded disturbance, to about 1 m/s^2.
+LAYER_POSITION_ERROR = 0.13  # [m]
+
+
 def _position_feedback(channel: dict[str, Any], kp: float, kd: float, ki: float) -> None:
-    """c, q, k whose channel linearises (inside the boundary layer, with m = q + k / boundary)
-    to ``x'' = x_d'' + m c e + (c + m) e'``: c and m the roots of ``s^2 - kd s + kp`` (c the
-    slower), or both kd / 2 where those are complex (the nearest stiffness a surface can give);
-    m split between q and k as in the channel's defaults. The law has no integral (``ki``):
-    the online force estimate takes its place."""
+    """c, q, k and the boundary layer whose channel linearises (inside the layer, with
+    m = q + k / boundary) to ``x'' = x_d'' + m c e + (c + m) e'`` (section 4.2.3's x, y channels):
+    c and m the roots of ``s^2 - kd s + kp`` (c the slower), or both kd / 2 where those are
+    complex (the nearest stiffness a surface can give); the layer as wide as
+    :data:`LAYER_POSITION_ERROR`; m split between q and k / boundary as in the channel's
+    defaults. The law has no integral (``ki``): the online force estimate takes its place."""
     disc = kd * kd - 4.0 * kp
     root = math.sqrt(disc) if disc > 0.0 else 0.0
     c, m = 0.5 * (kd - root), 0.5 * (kd + root)
     switching = channel["k"] / channel["boundary"]
     share = channel["q"] / (channel["q"] + switching)
-    channel.update(c=c, q=m * share, k=m * (1.0 - share) * channel["boundary"])
+    boundary = c * LAYER_POSITION_ERROR
+    channel.update(c=c, q=m * share, k=m * (1.0 - share) * boundary, boundary=boundary)
 
 
 class SlidingChannel(Channel):
