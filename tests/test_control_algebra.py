@@ -445,7 +445,7 @@ def test_a_slow_rate_loop_gives_every_law_the_same_linearised_position_feedback(
 
 def test_sliding_mode_through_a_slow_rate_loop_stays_linear_over_the_estimates_wander():
     """x and y keep the scheduled stiffness for position errors up to LAYER_POSITION_ERROR at rest
-    (inside the boundary layer), and beyond it the reaching law pushes with K >= 1 m/s^2."""
+    (inside the boundary layer), and beyond it the reaching law pushes with K >= 0.5 m/s^2."""
     from offboard.control.sliding_mode import LAYER_POSITION_ERROR
 
     sih = load_params("px4_sih")
@@ -456,11 +456,11 @@ def test_sliding_mode_through_a_slow_rate_loop_stays_linear_over_the_estimates_w
         stiffness = channel.step(1e-4, 0.0, 0.0, 0.0)[0] / 1e-4
         wander = 0.95 * LAYER_POSITION_ERROR
         channel.reset()
-        # within 3 %: the surface's soft bound on c e (max_rate) bends it by 2 % there; a 4 cm layer
-        # would leave it a third softer
+        # within 3 %: the surface's soft bound on c e (max_rate) bends it a little there; a 4 cm
+        # layer would leave it a fifth softer
         assert channel.step(wander, 0.0, 0.0, 0.0)[0] / wander == pytest.approx(stiffness, rel=0.03)
         gains = law.gains.x
-        assert gains.boundary == pytest.approx(gains.c * LAYER_POSITION_ERROR) and gains.k >= 1.0
+        assert gains.boundary == pytest.approx(gains.c * LAYER_POSITION_ERROR) and gains.k >= 0.5
 
 
 @pytest.mark.parametrize("name", ["backstepping", "sliding_mode", "feedback_linearization"])

@@ -99,10 +99,11 @@ def vehicle_defaults(params: VehicleParams, setpoint: str | None = None) -> dict
 # its stiffness falls towards Q. What a rates or attitude setpoint flies against on PX4 is EKF2's
 # estimate, whose wander on SITL SIH (5-15 cm in a figure-8) took a 4 cm layer (the time-scaled
 # torque-level width) outside most of the time: a softer loop than the other laws', with a tail.
-# With this layer, 10 PX4 SITL figure-8s paired flight for flight: RMSE lower in 8 of 10 in
-# attitude mode and 9 of 10 in rates mode, by a median 1.2 and 1.3 cm. The wider layer also
-# raises K, the reaching law's push against a bounded disturbance, to about 1 m/s^2.
-LAYER_POSITION_ERROR = 0.13  # [m]
+# Measured on PX4 SITL, flights paired by their start after boot: with 7 cm, figure8's RMSE was
+# lower in 5 of 5 in each mode (by a median 1.6 cm in attitude mode, 1.5 cm in rates mode) and the
+# circle's unchanged (median -0.1, 0.0 cm); 13 cm, which the mock vehicle preferred, also lowered
+# figure8's but raised the circle's in attitude mode in 13 of 13.
+LAYER_POSITION_ERROR = 0.07  # [m]
 
 
 def _position_feedback(channel: dict[str, Any], kp: float, kd: float, ki: float) -> None:
