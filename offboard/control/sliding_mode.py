@@ -102,7 +102,8 @@ def vehicle_defaults(params: VehicleParams, setpoint: str | None = None) -> dict
 # Measured on PX4 SITL, flights paired by their start after boot: with 7 cm, figure8's RMSE was
 # lower in 5 of 5 in each mode (by a median 1.6 cm in attitude mode, 1.5 cm in rates mode) and the
 # circle's moved both ways (a median change of -0.1 and 0.0 cm); 13 cm, which the mock vehicle
-# preferred, also lowered figure8's but raised the circle's in attitude mode in 13 of 13.
+# preferred, also lowered figure8's but raised the circle's in attitude mode in 12 of 13 (the
+# 13th within 0.2 mm).
 LAYER_POSITION_ERROR = 0.07  # [m]
 
 
