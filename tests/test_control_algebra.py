@@ -451,16 +451,17 @@ def test_sliding_mode_through_a_slow_rate_loop_stays_linear_over_the_estimates_w
     sih = load_params("px4_sih")
     for setpoint in ("rates", "attitude"):
         law = make_controller("sliding_mode", sih, setpoint=setpoint)
-        channel = law.channels["x"]
-        channel.reset()
-        stiffness = channel.step(1e-4, 0.0, 0.0, 0.0)[0] / 1e-4
-        wander = 0.95 * LAYER_POSITION_ERROR
-        channel.reset()
-        # within 3 %: the surface's soft bound on c e (max_rate) bends it a little there; a 4 cm
-        # layer would leave it a fifth softer
-        assert channel.step(wander, 0.0, 0.0, 0.0)[0] / wander == pytest.approx(stiffness, rel=0.03)
-        gains = law.gains.x
-        assert gains.boundary == pytest.approx(gains.c * LAYER_POSITION_ERROR) and gains.k >= 0.5
+        for axis in ("x", "y"):
+            channel = law.channels[axis]
+            channel.reset()
+            stiffness = channel.step(1e-4, 0.0, 0.0, 0.0)[0] / 1e-4
+            wander = 0.95 * LAYER_POSITION_ERROR
+            channel.reset()
+            # within 3 %: the surface's soft bound on c e (max_rate) bends it a little there; a 4 cm
+            # layer would leave it a fifth softer
+            assert channel.step(wander, 0.0, 0.0, 0.0)[0] / wander == pytest.approx(stiffness, rel=0.03)
+            gains = getattr(law.gains, axis)
+            assert gains.boundary == pytest.approx(gains.c * LAYER_POSITION_ERROR) and gains.k >= 0.5
 
 
 @pytest.mark.parametrize("name", ["backstepping", "sliding_mode", "feedback_linearization"])
