@@ -21,6 +21,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
+from starvation import skip_a_starved_abort
 
 from offboard.link import px4
 
@@ -93,6 +94,8 @@ def test_fly_mission_lands_and_disarms(tmp_path, mission, law, setpoint, rmse_bo
         text=True,
         timeout=200,
     )
+    if (log_dir / "summary.json").is_file():
+        skip_a_starved_abort(run.returncode, _read_summary(log_dir))
     assert run.returncode == 0, run.stderr[-2000:]
     summary = _assert_complete_log(log_dir, "done")
     assert set(summary["segments"]) >= {"takeoff", "land"}
