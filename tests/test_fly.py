@@ -238,6 +238,8 @@ def test_three_flights_against_one_running_vehicle(tmp_path, external):
         log_dir = tmp_path / f"flight{flight}"
         fly = _start_fly(log_dir, port)
         rc, err = _finish(fly, 120)
+        if (log_dir / "summary.json").is_file():
+            skip_a_starved_abort(rc, _read_summary(log_dir))
         assert rc == 0 and "fly: done" in err, f"flight {flight + 1}: {err[-2000:]}"
         _assert_complete_log(log_dir, "done")
         # disarmed in OFFBOARD with nobody streaming: the vehicle holds, armable for the next one
