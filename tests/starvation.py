@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import pytest
 
-# missed deadlines per control tick flown: under 0.01 in a flight on this machine, 0.4-1.5 in the
+# missed deadlines per control tick flown: under 0.01 in a flight on this machine, 0.5-3.6 in the
 # starved aborts that failed clean-clone CI runs here
 STARVED_SHARE = 0.10
 
