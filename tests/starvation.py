@@ -9,6 +9,9 @@ that ran, so the test is skipped, saying why."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import pytest
 
 # missed deadlines per control tick flown: under 0.01 in a flight on this machine, 0.5-3.6 in the
@@ -16,10 +19,14 @@ import pytest
 STARVED_SHARE = 0.10
 
 
-def skip_a_starved_abort(returncode: int, summary: dict) -> None:
-    """Return when the flight was not an abort of a starved client; otherwise check that the
-    vehicle was handed to the autopilot (its hold or land, or its own failsafe) and skip."""
-    meta = summary["meta"]
+def skip_a_starved_abort(returncode: int, log_dir: Path) -> None:
+    """Return when the flight logged in ``log_dir`` was not an abort of a starved client (or left
+    no summary); otherwise check that the vehicle was handed to the autopilot (its hold or land,
+    or its own failsafe) and skip."""
+    summary_file = log_dir / "summary.json"
+    if not summary_file.is_file():
+        return
+    meta = json.loads(summary_file.read_text())["meta"]
     share = meta["missed_deadlines"] / max(1, meta["ticks"])
     if returncode != 1 or meta["outcome"] != "aborted" or share <= STARVED_SHARE:
         return

@@ -94,8 +94,7 @@ def test_fly_mission_lands_and_disarms(tmp_path, mission, law, setpoint, rmse_bo
         text=True,
         timeout=200,
     )
-    if (log_dir / "summary.json").is_file():
-        skip_a_starved_abort(run.returncode, _read_summary(log_dir))
+    skip_a_starved_abort(run.returncode, log_dir)
     assert run.returncode == 0, run.stderr[-2000:]
     summary = _assert_complete_log(log_dir, "done")
     assert set(summary["segments"]) >= {"takeoff", "land"}
@@ -238,8 +237,7 @@ def test_three_flights_against_one_running_vehicle(tmp_path, external):
         log_dir = tmp_path / f"flight{flight}"
         fly = _start_fly(log_dir, port)
         rc, err = _finish(fly, 120)
-        if (log_dir / "summary.json").is_file():
-            skip_a_starved_abort(rc, _read_summary(log_dir))
+        skip_a_starved_abort(rc, log_dir)
         assert rc == 0 and "fly: done" in err, f"flight {flight + 1}: {err[-2000:]}"
         _assert_complete_log(log_dir, "done")
         # disarmed in OFFBOARD with nobody streaming: the vehicle holds, armable for the next one

@@ -127,8 +127,7 @@ def test_every_mission_and_law_flies_px4_and_ends_landed_and_disarmed(px4, tmp_p
     log_dir = tmp_path / "logs"
     fly = _fly(px4, log_dir, mission, law, setpoint)
     _, err = fly.communicate(timeout=240)
-    if (log_dir / "summary.json").is_file():
-        skip_a_starved_abort(fly.returncode, _summary(log_dir))
+    skip_a_starved_abort(fly.returncode, log_dir)
     assert fly.returncode == 0, err[-3000:]
     summary = _summary(log_dir)
     meta = summary["meta"]
