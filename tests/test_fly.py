@@ -21,7 +21,6 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
-from starvation import skip_a_starved_abort
 
 from offboard.link import px4
 
@@ -94,12 +93,15 @@ def test_fly_mission_lands_and_disarms(tmp_path, mission, law, setpoint, rmse_bo
         text=True,
         timeout=200,
     )
-    skip_a_starved_abort(run.returncode, log_dir)
     assert run.returncode == 0, run.stderr[-2000:]
     summary = _assert_complete_log(log_dir, "done")
     assert set(summary["segments"]) >= {"takeoff", "land"}
     assert summary["overall"]["position_rmse"] < rmse_bound
     assert summary["meta"]["controller"] == law and summary["meta"]["setpoint"] == setpoint
+    cpu = summary["meta"]["cpu"]  # the flight's wall time at --speed, and its loop's thread within it
+    assert cpu["wall_time"] > summary["meta"]["flight_time"] / SPEED
+    if cpu["cpu_time"] is not None:
+        assert 0 < cpu["cpu_time"] + cpu["cpu_wait"] < cpu["wall_time"]
     beats = _tlog_heartbeats(log_dir)
     assert any(b.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED for b in beats)
     assert px4.mode_name(beats[-1].custom_mode) != "" and not beats[-1].base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
@@ -237,7 +239,6 @@ def test_three_flights_against_one_running_vehicle(tmp_path, external):
         log_dir = tmp_path / f"flight{flight}"
         fly = _start_fly(log_dir, port)
         rc, err = _finish(fly, 120)
-        skip_a_starved_abort(rc, log_dir)
         assert rc == 0 and "fly: done" in err, f"flight {flight + 1}: {err[-2000:]}"
         _assert_complete_log(log_dir, "done")
         # disarmed in OFFBOARD with nobody streaming: the vehicle holds, armable for the next one

@@ -14,6 +14,7 @@ from typing import Any
 from offboard.cli import freeze_startup_heap
 from offboard.cli.embedded_vehicle import EmbeddedVehicle
 from offboard.cli.fly_display import StatusLine
+from offboard.cpu_wait import CpuClock, CpuUse
 from offboard.errors import FlightAborted, InputError
 
 
@@ -221,6 +222,7 @@ class VehicleRun:
         self.outcome, self.reason, self.exit_code = "aborted", "", FlightAborted.exit_code
         self.summary: dict | None = None
         self.extra: dict = {}
+        self.cpu_start = CpuClock.now()
 
     async def fly(self, controller, mqtt, signing_key_file, fleet=None) -> int:
         """Fly; alone, an abort or bad input is raised (exit 1 or 2 with its message); in a
@@ -268,6 +270,7 @@ class VehicleRun:
     def close(self, prefix: str = "") -> None:
         client = self.state.get("client")
         extra: dict[str, Any] = {"outcome": self.outcome, "reason": self.reason, "system_id": self.sysid}
+        extra["cpu"] = CpuUse.between(self.cpu_start, CpuClock.now()).as_dict()
         if client is not None:
             r = client.result
             extra.update(
@@ -324,6 +327,10 @@ def _report(summary, extra, log_dir: Path, prefix: str = "") -> None:
             line += f" (telemetry {extra['telemetry_hz']:.0f} Hz of {extra['telemetry_asked_hz']:.0f} asked)"
         if extra.get("latency_p99_ms") is not None:
             line += f", latency p99 {extra['latency_p99_ms']:.2f} ms"
+    cpu = CpuUse(**extra["cpu"]) if "cpu" in extra else None
+    if cpu is not None and cpu.overloaded:
+        waited = f"{cpu.cpu_wait:.1f} s of {cpu.wall_time:.1f} s"
+        line += f"; the control loop waited {waited} for a CPU (an overloaded machine)"
     print(line, file=sys.stderr)
     print(f"fly: {prefix}logs in {log_dir}", file=sys.stderr)
 
