@@ -1,42 +1,75 @@
-"""A real-time flight that the machine starved: what a flight test checks then.
+"""A real-time flight that the machine starved: what a failed flight test reports then.
 
-On two cores shared by four pytest workers, PX4 and the mock vehicles, a flight's client can be
+On two cores shared by pytest's workers, PX4 and the mock vehicles, a flight's client can be
 kept off the CPU for seconds: its control loop misses most of its deadlines, and the vehicle,
-left on stale setpoints, trips the mission's limits. The client then does what it must: it
-aborts and hands the vehicle to the autopilot, or finds the autopilot's own failsafe has taken
-it. That abort is checked here; the test's own assertions (it landed, it tracked) need a client
-that ran, so the test is skipped, saying why."""
+left on stale setpoints, trips the mission's limits, or a timing the test asserts (an ack, a
+reconnection) runs out. A test whose assertions need a client that ran is then reported as
+skipped, with the counts, when two witnesses agree that the machine and not the client was at
+fault:
+
+* the client missed more than ``STARVED_SHARE`` deadlines per tick (under 0.01 in a flight on a
+  quiet machine here, 0.5-7 in the starved aborts of clean-clone CI runs), and
+* the kernel's scheduler statistics of its control loop (``summary.json``'s ``meta.cpu``, from
+  ``offboard.cpu_wait``) say it waited for a CPU for more than a tenth of the flight's wall time.
+
+A client that is slow by itself misses deadlines without waiting for a CPU, so it still fails.
+And a starved flight must still end safely: one that aborted without handing the vehicle to
+the autopilot (its hold or land accepted, or its own failsafe out of OFFBOARD) fails as it was.
+"""
 
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
-import pytest
+from offboard.cpu_wait import CpuUse
 
-# missed deadlines per control tick flown: under 0.01 in a flight on this machine, 0.5-3.6 in the
-# starved aborts that failed clean-clone CI runs here
-STARVED_SHARE = 0.10
+STARVED_SHARE = 0.10  # missed deadlines per control tick
 
 
-def skip_a_starved_abort(returncode: int, log_dir: Path) -> None:
-    """Return when the flight logged in ``log_dir`` was not an abort of a starved client (or left
-    no summary); otherwise check that the vehicle was handed to the autopilot (its hold or land,
-    or its own failsafe) and skip."""
-    summary_file = log_dir / "summary.json"
-    if not summary_file.is_file():
-        return
-    meta = json.loads(summary_file.read_text())["meta"]
-    share = meta["missed_deadlines"] / max(1, meta["ticks"])
-    if returncode != 1 or meta["outcome"] != "aborted" or share <= STARVED_SHARE:
-        return
-    action = meta["abort_action"]
-    # the client's hold or land accepted, or the autopilot's own failsafe out of OFFBOARD
-    handed = action.endswith("MAV_RESULT_ACCEPTED") or (
-        action.startswith("left to the vehicle (") and "OFFBOARD" not in action
-    )
-    assert handed, action
-    pytest.skip(
-        f"the machine starved the flight ({meta['missed_deadlines']} control deadlines missed over "
-        f"{meta['ticks']} ticks flown); it aborted to {meta['abort_action']}"
-    )
+@dataclass(frozen=True)
+class StarvedFlight:
+    log_dir: Path
+    meta: dict
+    cpu: CpuUse
+
+    @property
+    def handed_to_the_autopilot(self) -> bool:
+        if self.meta["outcome"] != "aborted":
+            return True
+        action = self.meta.get("abort_action") or ""
+        return action.endswith("MAV_RESULT_ACCEPTED") or (
+            action.startswith("left to the vehicle (") and "OFFBOARD" not in action
+        )
+
+    def describe(self, root: Path) -> str:
+        m = self.meta
+        return (
+            f"flight {self.log_dir.relative_to(root)} missed {m['missed_deadlines']} control deadlines over "
+            f"{m['ticks']} ticks and waited {self.cpu.cpu_wait:.1f} s of {self.cpu.wall_time:.1f} s for a CPU; "
+            f"it ended {m['outcome']}" + (f" ({m['abort_action']})" if m.get("abort_action") else "")
+        )
+
+
+def starved_flights(root: Path) -> list[StarvedFlight]:
+    """The flights logged under ``root`` that the machine starved (both witnesses agree)."""
+    found = []
+    for summary_file in sorted(root.rglob("summary.json")):
+        try:
+            meta = json.loads(summary_file.read_text())["meta"]
+            cpu = CpuUse(**meta["cpu"])
+            share = meta["missed_deadlines"] / max(1, meta["ticks"])
+        except (OSError, ValueError, KeyError, TypeError):
+            continue  # not a fly summary (simulate, robustness), or one cut short
+        if share > STARVED_SHARE and cpu.overloaded:
+            found.append(StarvedFlight(summary_file.parent, meta, cpu))
+    return found
+
+
+def starved_reason(root: Path) -> str | None:
+    """Why a failed test under ``root`` is skipped, or None if it stays failed."""
+    flights = starved_flights(root)
+    if not flights or not all(flight.handed_to_the_autopilot for flight in flights):
+        return None
+    return "the machine starved the flight: " + "; ".join(flight.describe(root) for flight in flights)

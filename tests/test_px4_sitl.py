@@ -29,7 +29,6 @@ import pytest
 import yaml
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
-from starvation import skip_a_starved_abort
 
 from offboard import sitl
 from offboard.link.px4 import mode_name
@@ -127,7 +126,6 @@ def test_every_mission_and_law_flies_px4_and_ends_landed_and_disarmed(px4, tmp_p
     log_dir = tmp_path / "logs"
     fly = _fly(px4, log_dir, mission, law, setpoint)
     _, err = fly.communicate(timeout=240)
-    skip_a_starved_abort(fly.returncode, log_dir)
     assert fly.returncode == 0, err[-3000:]
     summary = _summary(log_dir)
     meta = summary["meta"]

@@ -1,0 +1,95 @@
+"""The starved-flight report of the flight tests (tests/starvation.py) and the CPU figures it
+reads (offboard.cpu_wait)."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+import pytest
+from starvation import starved_reason
+
+from offboard.cpu_wait import CpuClock, CpuUse
+
+linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Linux's scheduler statistics")
+
+
+@linux_only
+def test_the_main_threads_cpu_time_counts_work_and_not_sleep():
+    start = CpuClock.now()
+    end_of_spin = time.monotonic() + 0.2
+    while time.monotonic() < end_of_spin:
+        pass
+    spun = CpuUse.between(start, CpuClock.now())
+    start = CpuClock.now()
+    time.sleep(0.2)
+    slept = CpuUse.between(start, CpuClock.now())
+    assert spun.cpu_time is not None and slept.cpu_time is not None
+    assert spun.cpu_time + spun.cpu_wait >= 0.9 * spun.wall_time  # on a CPU or waiting for one
+    assert slept.cpu_time < 0.05 and slept.wall_time >= 0.2
+
+
+def test_without_scheduler_statistics_there_is_no_wait_and_no_overload():
+    use = CpuUse.between(CpuClock(1.0, None, None), CpuClock(3.0, 0.5, 0.9))
+    assert (use.wall_time, use.cpu_time, use.cpu_wait, use.wait_share, use.overloaded) == (2.0, None, None, None, False)
+    assert CpuUse(10.0, 1.0, 1.5).overloaded and not CpuUse(10.0, 1.0, 0.5).overloaded
+
+
+def _flight(root, name, missed, ticks, waited, outcome="done", action=""):
+    log_dir = root / name
+    log_dir.mkdir(parents=True)
+    meta = {"outcome": outcome, "abort_action": action, "missed_deadlines": missed, "ticks": ticks}
+    meta["cpu"] = {"wall_time": 20.0, "cpu_time": 3.0, "cpu_wait": waited}
+    (log_dir / "summary.json").write_text(json.dumps({"meta": meta}))
+
+
+def test_a_flight_that_missed_its_deadlines_while_waiting_for_a_cpu_is_starved(tmp_path):
+    _flight(
+        tmp_path,
+        "first",
+        missed=1662,
+        ticks=225,
+        waited=8.0,
+        outcome="aborted",
+        action="AUTO.LOITER (hold): MAV_RESULT_ACCEPTED",
+    )
+    _flight(tmp_path, "second", missed=3, ticks=5000, waited=9.0)  # waited, but kept its deadlines
+    reason = starved_reason(tmp_path)
+    assert reason is not None and "flight first missed 1662 control deadlines over 225 ticks" in reason
+    assert "waited 8.0 s of 20.0 s for a CPU" in reason and "second" not in reason
+
+
+def test_missed_deadlines_without_waiting_for_a_cpu_are_the_clients_own_fault(tmp_path):
+    _flight(
+        tmp_path,
+        "slow",
+        missed=4000,
+        ticks=2000,
+        waited=0.5,
+        outcome="aborted",
+        action="AUTO.LAND: MAV_RESULT_ACCEPTED",
+    )
+    assert starved_reason(tmp_path) is None
+
+
+def test_a_starved_abort_that_left_the_vehicle_in_offboard_still_fails(tmp_path):
+    _flight(
+        tmp_path, "a", missed=900, ticks=300, waited=6.0, outcome="aborted", action="left to the vehicle (OFFBOARD)"
+    )
+    assert starved_reason(tmp_path) is None
+    _flight(tmp_path, "b", missed=900, ticks=300, waited=6.0, outcome="aborted", action="AUTO.LOITER (hold): no answer")
+    assert starved_reason(tmp_path / "b") is None
+    _flight(
+        tmp_path, "c", missed=900, ticks=300, waited=6.0, outcome="aborted", action="left to the vehicle (AUTO.RTL)"
+    )
+    assert starved_reason(tmp_path / "c") is not None
+
+
+def test_summaries_without_cpu_figures_are_not_judged(tmp_path):
+    (tmp_path / "summary.json").write_text(
+        json.dumps({"meta": {"outcome": "aborted", "missed_deadlines": 900, "ticks": 1}})
+    )
+    (tmp_path / "sim").mkdir()
+    (tmp_path / "sim" / "summary.json").write_text("{not json")
+    assert starved_reason(tmp_path) is None
