@@ -16,7 +16,7 @@ import subprocess
 import sys
 
 import pytest
-from starvation import starved_reason
+from starvation import MOST_STARVED_SKIPS, SKIP_REASON, starved_reason
 
 END_TO_END_MODULES = frozenset(
     {
@@ -90,3 +90,26 @@ def pytest_runtest_makereport(item, call):
     failure = f"{call.excinfo.typename}: {(str(call.excinfo.value).strip().splitlines() or [''])[0]}"
     report.outcome = "skipped"
     report.longrepr = (str(item.path), item.location[1], f"Skipped: {item.name}: {reason}; failed: {failure}")
+
+
+def _starved_skips(terminalreporter) -> list:
+    return [r for r in terminalreporter.stats.get("skipped", []) if SKIP_REASON in str(r.longrepr)]
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    skips = _starved_skips(terminalreporter)
+    if len(skips) > MOST_STARVED_SKIPS:
+        terminalreporter.write_line(
+            f"{len(skips)} flight tests were skipped as starved (at most {MOST_STARVED_SKIPS} may be): "
+            "the machine was too busy to judge the suite; the run fails",
+            red=True,
+        )
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """More than ``MOST_STARVED_SKIPS`` starved skips fail the run (``tests/starvation.py``)."""
+    if hasattr(session.config, "workerinput"):
+        return  # the controller judges the whole run
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    if reporter is not None and len(_starved_skips(reporter)) > MOST_STARVED_SKIPS and exitstatus == 0:
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED

@@ -7,10 +7,16 @@ reconnection) runs out. A test whose assertions need a client that ran is then r
 skipped, with the counts, when two witnesses agree that the machine and not the client was at
 fault:
 
-* the client missed more than ``STARVED_SHARE`` deadlines per tick (under 0.01 in a flight on a
-  quiet machine here, 0.5-7 in the starved aborts of clean-clone CI runs), and
+* the client missed more than ``STARVED_MISSED`` deadlines per tick (under 0.01 in a flight on a
+  quiet machine here; 0.3-7 in the starved aborts of clean-clone CI runs), and
 * the kernel's scheduler statistics of its control loop (``summary.json``'s ``meta.cpu``, from
-  ``offboard.cpu_wait``) say it waited for a CPU for more than a tenth of the flight's wall time.
+  ``offboard.cpu_wait``) say it waited for a CPU for more than ``STARVED_WAIT`` of the flight's
+  wall time.
+
+Neither line is sharp: in a passing clean-clone run at three workers the flights missed
+0.02-1.2 deadlines per tick and waited 5-72 % of their time, and about a quarter of them were
+above both. So a run with more than ``MOST_STARVED_SKIPS`` such skips fails as a whole
+(``tests/conftest.py``): a machine that busy cannot judge the suite.
 
 A client that is slow by itself misses deadlines without waiting for a CPU, so it still fails.
 And a starved flight must still end safely: one that aborted without handing the vehicle to
@@ -25,7 +31,10 @@ from pathlib import Path
 
 from offboard.cpu_wait import CpuUse
 
-STARVED_SHARE = 0.10  # missed deadlines per control tick
+STARVED_MISSED = 0.25  # missed deadlines per control tick
+STARVED_WAIT = 0.25  # share of the flight's wall time its control loop waited for a CPU
+MOST_STARVED_SKIPS = 5
+SKIP_REASON = "the machine starved the flight"
 
 
 @dataclass(frozen=True)
@@ -62,7 +71,8 @@ def starved_flights(root: Path) -> list[StarvedFlight]:
             share = meta["missed_deadlines"] / max(1, meta["ticks"])
         except (OSError, ValueError, KeyError, TypeError):
             continue  # not a fly summary (simulate, robustness), or one cut short
-        if share > STARVED_SHARE and cpu.overloaded:
+        wait = cpu.wait_share
+        if share > STARVED_MISSED and wait is not None and wait > STARVED_WAIT:
             found.append(StarvedFlight(summary_file.parent, meta, cpu))
     return found
 
@@ -72,4 +82,4 @@ def starved_reason(root: Path) -> str | None:
     flights = starved_flights(root)
     if not flights or not all(flight.handed_to_the_autopilot for flight in flights):
         return None
-    return "the machine starved the flight: " + "; ".join(flight.describe(root) for flight in flights)
+    return f"{SKIP_REASON}: " + "; ".join(flight.describe(root) for flight in flights)
