@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 
 from offboard.batch import ScenarioConfig, load_scenario_config, nominal_scenario, run_scenario, sample_scenarios
-from offboard.batch.run import Job, perturbed_params, scaled_estimator
+from offboard.batch.run import Job, perturbed_params, scaled_estimator, strongest_wind_push, wind_notice
 from offboard.batch.scenario import RANGES, Scenario, read_scenario_config
 from offboard.batch.tune import GainSpace, evaluation_cost
 from offboard.errors import InputError
 from offboard.missions import load_mission
+from offboard.model.params import load_params
 from offboard.sim import make_mission_controller
 
 SHORT_MISSION = """\
@@ -200,3 +201,17 @@ def test_tune_says_why_the_missions_own_flight_and_every_run_failed():
         f"every Monte-Carlo run of the start gains failed, 2 of 3 with: {crashed}",
     ]
     assert failure_notes({"tuned": tuned}, "attitude") == []
+
+
+def test_a_wind_that_pushes_with_a_large_share_of_the_weight_is_named_before_the_runs(short_mission):
+    """px4_sih's linear drag (SIH_KDV 1 N/(m/s)) on 1 kg makes the default 4 m/s wind a storm:
+    4 x (1 + 0.3) N linear plus 1/2 rho CdA v^2 = 0.98 N quadratic at the default drag_area."""
+    sih = short_mission.replace(vehicle=load_params("px4_sih"))
+    wind, force, share = strongest_wind_push(sih, ScenarioConfig())
+    assert wind == 4.0 and force == pytest.approx(4.0 * 1.3 + 0.5 * 1.225 * 0.1 * 16.0, rel=1e-3)
+    assert share == pytest.approx(force / 9.80665)
+    notice = wind_notice(sih, ScenarioConfig())
+    assert notice is not None and "pushes px4_sih with 6.2 N, 63% of its weight" in notice
+    assert "robustness.wind_speed" in notice and "drag_area 0.1 m^2" in notice
+    assert wind_notice(sih, load_scenario_config({"wind_speed": 1.0, "linear_drag": 0.0})) is None
+    assert wind_notice(short_mission, ScenarioConfig()) is None  # the x500: 2.2 N on 20 N

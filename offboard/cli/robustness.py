@@ -141,6 +141,7 @@ def run(args) -> int:
     from pathlib import Path
 
     from offboard.batch import open_backend, run_batch, sample_scenarios, summarize
+    from offboard.batch.run import wind_notice
     from offboard.batch.runner import flies_together, flown_on
     from offboard.batch.scenario import read_scenario_config
     from offboard.errors import InputError
@@ -152,6 +153,9 @@ def run(args) -> int:
         raise InputError(f"--worst {args.worst!r}: expected >= 0")
     config = read_scenario_config(args.config)
     mission, controller, setpoint = prepare_mission(args)
+    notice = wind_notice(mission, config)
+    if notice:
+        print(f"quad-offboard robustness: {notice}", file=sys.stderr)
     scenarios = sample_scenarios(config, args.runs, args.seed)
     started = time.perf_counter()
     with open_backend(args.workers, args.scheduler, not flies_together(controller, setpoint)) as backend:

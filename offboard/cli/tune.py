@@ -167,6 +167,7 @@ def run(args) -> int:
     from rich.table import Table
 
     from offboard.batch import open_backend, sample_scenarios
+    from offboard.batch.run import wind_notice
     from offboard.batch.runner import flies_together, flown_on
     from offboard.batch.scenario import read_scenario_config
     from offboard.batch.tune import EFFORT_WEIGHT, GainSpace, Tuner, confirm
@@ -203,6 +204,9 @@ def run(args) -> int:
     patterns = [p.strip() for p in args.gains.split(",") if p.strip()] if args.gains else None
     space = GainSpace.for_mission(mission, controller, patterns)
     scenarios = sample_scenarios(config, args.runs_per_eval, args.seed) if args.runs_per_eval else []
+    notice = wind_notice(mission, config) if scenarios else None
+    if notice:
+        print(f"quad-offboard tune: {notice}", file=sys.stderr)
     out = args.out or f"tuned-{mission.name}-{controller}.yaml"
     tty = sys.stdout.isatty()
     console = Console()
