@@ -299,10 +299,13 @@ def finish_run(
     wind,
     sensor_noise: SensorNoise | None,
     seed: int,
+    touched: str | None = None,
     **settings,
 ) -> FlightLog:
     """The end of a simulated flight (``simulate`` and the vehicle's loop in ``sim_vehicle``):
-    the last progress call and ``log.meta`` with the run's ``settings``, wind, noise and timing."""
+    the last progress call and ``log.meta`` with the run's ``settings``, wind, noise and timing.
+    ``touched`` says how the flight met the ground when the law's own touchdown detector did not
+    (the autopilot's AUTO.LAND)."""
     finished = time.perf_counter()
     assert log is not None  # the first control step made it
     if progress is not None:
@@ -317,7 +320,7 @@ def finish_run(
         finished - started,
         finished - warm,
         diverged,
-        flight.touchdown.touched,
+        flight.touchdown.touched or touched,
         **settings,
         wind=_describe(wind),
         sensor_noise=None if sensor_noise is None else asdict(sensor_noise),

@@ -19,7 +19,9 @@ What flies is what ``quad-offboard fly`` flies against the embedded mock, minus 
   (``offboard.vehicle.setpoint_decoding``); it reaches the autopilot ``latency`` s later
   (the control period that starts at or after it arrives);
 * the flight starts as the client starts it: setpoints streamed before OFFBOARD is selected,
-  then arming; the timeline starts at the first sample after arming and ends at touchdown.
+  then arming; the timeline starts at the first sample after arming and ends at touchdown, or,
+  when the descent meets no ground, as the client ends it: the autopilot's AUTO.LAND lands the
+  vehicle (not logged; ``meta.touchdown`` says so).
 
 The log rows are the true state at each sample, as ``simulate`` logs; the extra column
 ``seen_error`` [m] is the distance from the estimate the law saw to the reference, which is
@@ -37,6 +39,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.client.flight_step import FlightStep
+from offboard.client.landing import AUTOPILOT_LANDING
 from offboard.errors import InputError
 from offboard.log import FlightLog
 
@@ -182,6 +185,9 @@ def fly_vehicle(
         if abs(truth.x) + abs(truth.y) + abs(truth.z) > 1e3 or not autopilot.armed:
             diverged = f"t = {t:.3f} s: the vehicle left the flight volume or disarmed in flight"
             break
+    handed_over = None
+    if not diverged and not flight.touchdown.touched and autopilot.armed:
+        handed_over = _land_with_the_autopilot(vehicle, NavState.LAND)
     log = finish_run(
         log,
         mission,
@@ -204,9 +210,28 @@ def fly_vehicle(
         telemetry_rate_hz=vehicle.control_rate_hz / sample_every,
         estimator=None if estimator is None else estimator.describe(),
         loop="python",
+        touched=handed_over,
     )
     log.meta["seen"] = _seen_summary(log)
     return log
+
+
+def _land_with_the_autopilot(vehicle, land_mode) -> str | None:
+    """How the offboard client ends a descent that met no ground (the estimate's height off by
+    more than ``land.ground_search``; ``OffboardClient._finish``): AUTO.LAND descends until its
+    land detector disarms the vehicle, for as long as the client waits (``disarm_timeout``).
+    Returns the touchdown's description, or None if the vehicle was still armed then."""
+    from offboard.client.base import ClientOptions
+
+    autopilot = vehicle.autopilot
+    if autopilot.set_mode(land_mode).reason:
+        return None
+    start = vehicle.t
+    while autopilot.armed and vehicle.t < start + ClientOptions.disarm_timeout:
+        vehicle.tick(None)
+    if autopilot.armed:
+        return None
+    return f"{AUTOPILOT_LANDING} (no touchdown by the end of the descent; disarmed {vehicle.t - start:.1f} s later)"
 
 
 def _seen_summary(log: FlightLog) -> dict:

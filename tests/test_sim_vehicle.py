@@ -145,3 +145,30 @@ def test_the_mode_flown_sets_the_laws_defaults_as_fly_setpoint_does():
     declared = simulate(hop.replace(setpoint="actuators"), setpoint="actuators")
     overridden = simulate(hop.replace(setpoint="attitude"), setpoint="actuators")
     assert overridden.rows == declared.rows
+
+
+def test_a_descent_that_meets_no_ground_is_landed_by_auto_land_as_fly_ends_it():
+    """An estimate whose height drifts by more than the mission's ``land.ground_search`` during the
+    flight ends the descent in the air; ``fly`` then hands the vehicle to AUTO.LAND, which finds
+    the ground, so a run through the mock's autopilot does the same and is judged landed."""
+    from offboard.batch.run import RunResult, failure_reasons
+    from offboard.batch.scenario import nominal_scenario
+    from offboard.batch.stats import summarize
+    from offboard.model.estimator import EstimatorModel, EstimatorParams
+
+    mission = load_mission("hover")
+    endings = {}
+    for seed in (0, 1):  # the height bias drifts up (no ground at the bottom) and down (ground contact)
+        drifting = EstimatorModel(
+            EstimatorParams(source="a drifting height", position_bias_z=1.5, bias_time_constant=20.0)
+        )
+        log = simulate(mission, setpoint="attitude", estimator=drifting, seed=seed)
+        meta = log.meta
+        assert not failure_reasons(mission, meta["diverged"], 0.0, 0.0, meta["touchdown"], log.segments)
+        endings[seed] = meta["touchdown"]
+    assert endings[0].startswith("AUTO.LAND (no touchdown by the end of the descent; disarmed")
+    assert endings[1].startswith("ground contact")
+    runs = [
+        RunResult(i, i, True, "", 0.1, 0.2, 0.1, 1.0, 0.1, 30.0, 1.0, nominal_scenario(), endings[i]) for i in (0, 1)
+    ]
+    assert [r.landed_by_autopilot for r in runs] == [True, False] and summarize(runs)["autopilot_landings"] == 1

@@ -26,6 +26,7 @@ from functools import lru_cache
 import numpy as np
 
 from offboard.batch.scenario import Scenario
+from offboard.client.landing import AUTOPILOT_LANDING
 from offboard.model.frames import tilt_angles
 
 UNTRACKED_SEGMENTS = ("takeoff", "land")
@@ -71,6 +72,12 @@ class RunResult:
     simulated: float  # [s] of vehicle time
     wall_time: float  # [s]
     scenario: Scenario = field(repr=False)
+    touchdown: str = ""  # how it met the ground ("": it did not): the law's detector, or AUTO.LAND
+
+    @property
+    def landed_by_autopilot(self) -> bool:
+        """Its descent met no ground, and the autopilot's AUTO.LAND found it (as ``fly`` ends then)."""
+        return self.touchdown.startswith(AUTOPILOT_LANDING)
 
     def as_dict(self) -> dict:
         out = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "scenario"}
@@ -293,6 +300,7 @@ def run_scenario(job: Job) -> RunResult:
         float(meta["simulated"]),
         time.perf_counter() - started,
         scenario,
+        meta["touchdown"] or "",
     )
 
 
@@ -350,6 +358,7 @@ def run_scenarios_together(jobs: Sequence[Job], progress: Callable[[int, int], N
                 float(run.trace[-1, 0]) if len(run.trace) else 0.0,
                 wall,
                 job.scenario,
+                run.touchdown,
             )
         )
     return out

@@ -31,6 +31,7 @@ def summarize(results: list[RunResult], worst: int = 5) -> dict:
     return {
         "runs": len(results),
         "successes": successes,
+        "autopilot_landings": sum(r.landed_by_autopilot for r in results),
         "success_rate": successes / len(results) if results else math.nan,
         "rmse_percentiles": {f"p{p}": float(np.percentile(rmse, p)) if rmse.size else math.nan for p in PERCENTILES},
         "rmse_mean": float(rmse.mean()) if rmse.size else math.nan,

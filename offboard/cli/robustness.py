@@ -116,6 +116,11 @@ def print_report(title: str, summary: dict, results, worst: int) -> None:
         f"success {summary['successes']}/{summary['runs']} ({100 * summary['success_rate']:.1f} %); "
         f"RMSE p50 {_cm(p['p50'])} cm, p90 {_cm(p['p90'])} cm, p99 {_cm(p['p99'])} cm"
     )
+    if summary.get("autopilot_landings"):
+        console.print(
+            f"{summary['autopilot_landings']} descents met no ground (the estimate's height off by more than the "
+            "mission's land.ground_search) and were landed by the autopilot's AUTO.LAND, as fly ends them"
+        )
     if worst <= 0:
         return
     table = Table(title="worst cases")

@@ -35,6 +35,8 @@ from offboard.model.jit import load_kernels, njit
 SINCE, SPEED_THEN, TOUCHED, CEILING = range(4)
 MEMORY = 4
 NOT_YET, LAND_DETECTOR, GROUND_CONTACT = 0, 1, 2
+# a flight whose descent met no ground: the autopilot's AUTO.LAND found it (how a log says so)
+AUTOPILOT_LANDING = "AUTO.LAND"
 
 
 def touchdown_step(
