@@ -9,6 +9,7 @@ its message; an aborted flight raises ``FlightAborted`` and exits 1.
 from __future__ import annotations
 
 import argparse
+import functools
 import gc
 import importlib
 import sys
@@ -18,7 +19,11 @@ from offboard.errors import FlightAborted, InputError
 SUBCOMMAND_MODULES = ("simulate", "check", "plot", "vehicle", "fly", "monitor", "robustness", "tune")
 
 
+@functools.cache
 def build_parser() -> argparse.ArgumentParser:
+    """The command line's parser, built once per process (9 ms here): parsing leaves it as it
+    was, and a tool that calls :func:`main` thousands of times (``tools/fuzz_inputs.py``) would
+    otherwise spend most of its time building it."""
     parser = argparse.ArgumentParser(
         prog="quad-offboard",
         description="Fly a quadrotor with the paper's nonlinear control laws over MAVLink.",
