@@ -187,7 +187,7 @@ def fly_vehicle(
             break
     handed_over = None
     if not diverged and not flight.touchdown.touched and autopilot.armed:
-        handed_over = _land_with_the_autopilot(vehicle, NavState.LAND)
+        handed_over = _land_with_the_autopilot(vehicle)
     log = finish_run(
         log,
         mission,
@@ -216,15 +216,16 @@ def fly_vehicle(
     return log
 
 
-def _land_with_the_autopilot(vehicle, land_mode) -> str | None:
+def _land_with_the_autopilot(vehicle) -> str | None:
     """How the offboard client ends a descent that met no ground (the estimate's height off by
     more than ``land.ground_search``; ``OffboardClient._finish``): AUTO.LAND descends until its
     land detector disarms the vehicle, for as long as the client waits (``disarm_timeout``).
     Returns the touchdown's description, or None if the vehicle was still armed then."""
     from offboard.client.base import ClientOptions
+    from offboard.vehicle.autopilot import NavState
 
     autopilot = vehicle.autopilot
-    if autopilot.set_mode(land_mode).reason:
+    if autopilot.set_mode(NavState.LAND).reason:
         return None
     start = vehicle.t
     while autopilot.armed and vehicle.t < start + ClientOptions.disarm_timeout:

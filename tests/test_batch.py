@@ -207,9 +207,9 @@ def test_a_wind_that_pushes_with_a_large_share_of_the_weight_is_named_before_the
     """px4_sih's linear drag (SIH_KDV 1 N/(m/s)) on 1 kg makes the default 4 m/s wind a storm:
     4 x (1 + 0.3) N linear plus 1/2 rho CdA v^2 = 0.98 N quadratic at the default drag_area."""
     sih = short_mission.replace(vehicle=load_params("px4_sih"))
-    wind, force, share = strongest_wind_push(sih, ScenarioConfig())
-    assert wind == 4.0 and force == pytest.approx(4.0 * 1.3 + 0.5 * 1.225 * 0.1 * 16.0, rel=1e-3)
-    assert share == pytest.approx(force / 9.80665)
+    push = strongest_wind_push(sih, ScenarioConfig())
+    assert push.wind == 4.0 and push.force == pytest.approx(4.0 * 1.3 + 0.5 * 1.225 * 0.1 * 16.0, rel=1e-3)
+    assert push.share == pytest.approx(push.force / 9.80665)
     notice = wind_notice(sih, ScenarioConfig())
     assert notice is not None and "pushes px4_sih with 6.2 N, 63% of its weight" in notice
     assert "robustness.wind_speed" in notice and "drag_area 0.1 m^2" in notice

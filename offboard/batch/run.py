@@ -142,11 +142,20 @@ def scenario_wind(mission, scenario: Scenario):
 STRONG_WIND_PUSH = 0.25
 
 
-def strongest_wind_push(mission, config) -> tuple[float, float, float]:
-    """``(wind speed [m/s], force [N], share of the weight)`` of the strongest steady wind
-    ``config`` (a ``ScenarioConfig``) may draw, on the most linear drag it may add, for the
-    mission's vehicle at rest (the wind model's own drag force; the mission's ``drag_area``, or
-    the model's default)."""
+@dataclass(frozen=True)
+class WindPush:
+    """The strongest steady wind a batch may draw, on the vehicle at rest."""
+
+    wind: float  # [m/s]
+    linear_drag: float  # [N/(m/s)] the vehicle's plus the most drawn
+    drag_area: float  # [m^2] the mission's wind.drag_area, or the wind model's default
+    force: float  # [N]
+    share: float  # of the vehicle's weight
+
+
+def strongest_wind_push(mission, config) -> WindPush:
+    """The push of the strongest steady wind ``config`` (a ``ScenarioConfig``) may draw, on the
+    most linear drag it may add, for the mission's vehicle at rest (the wind model's own force)."""
     from offboard.model.wind import WindSpec, drag_force
 
     wind = config.wind_speed.support()[1]
@@ -154,23 +163,21 @@ def strongest_wind_push(mission, config) -> tuple[float, float, float]:
     drag_area = (mission.wind or WindSpec()).drag_area
     fx, fy, fz = drag_force(wind, 0.0, 0.0, 0.0, 0.0, 0.0, linear_drag, drag_area)
     force = math.sqrt(fx * fx + fy * fy + fz * fz)
-    return wind, force, force / (mission.vehicle.mass * mission.vehicle.gravity)
+    return WindPush(wind, linear_drag, drag_area, force, force / (mission.vehicle.mass * mission.vehicle.gravity))
 
 
 def wind_notice(mission, config) -> str | None:
     """What to tell a user whose distributions blow a storm on this vehicle (None: nothing)."""
-    from offboard.model.wind import WindSpec
-
-    wind, force, share = strongest_wind_push(mission, config)
-    if share <= STRONG_WIND_PUSH:
+    push = strongest_wind_push(mission, config)
+    if push.share <= STRONG_WIND_PUSH:
         return None
     vehicle = mission.vehicle
-    drag_area = (mission.wind or WindSpec()).drag_area
     return (
-        f"the strongest wind drawn ({wind:g} m/s) pushes {vehicle.name} with {force:.1f} N, {share:.0%} of its "
-        f"weight (linear drag {vehicle.linear_drag:g} N/(m/s) plus up to {config.linear_drag.support()[1]:g} drawn, "
-        f"drag_area {drag_area:g} m^2): expect failures in the windy runs; set robustness.wind_speed and "
-        "linear_drag for the air you fly (--config) and the mission's wind.drag_area for this airframe"
+        f"the strongest wind drawn ({push.wind:g} m/s) pushes {vehicle.name} with {push.force:.1f} N, "
+        f"{push.share:.0%} of its weight (linear drag {vehicle.linear_drag:g} N/(m/s) plus up to "
+        f"{push.linear_drag - vehicle.linear_drag:g} drawn, drag_area {push.drag_area:g} m^2): expect failures in the "
+        "windy runs; set robustness.wind_speed and linear_drag for the air you fly (--config) and the mission's "
+        "wind.drag_area for this airframe"
     )
 
 
