@@ -3,24 +3,26 @@
 On two cores shared by pytest's workers, PX4 and the mock vehicles, a flight's client can be
 kept off the CPU for seconds: its control loop misses most of its deadlines, and the vehicle,
 left on stale setpoints, trips the mission's limits, or a timing the test asserts (an ack, a
-reconnection) runs out. A test whose assertions need a client that ran is then reported as
-skipped, with the counts, when two witnesses agree that the machine and not the client was at
-fault:
+reconnection, telemetry before arming) runs out. A test whose assertions need a client that ran
+is then reported as skipped, with the counts, when the machine and not the client was at
+fault. A flight was starved when
 
-* the client missed more than ``STARVED_MISSED`` deadlines per tick (under 0.01 in a flight on a
-  quiet machine here; 0.3-7 in the starved aborts of clean-clone CI runs), and
 * the kernel's scheduler statistics of its control loop (``summary.json``'s ``meta.cpu``, from
   ``offboard.cpu_wait``) say it waited for a CPU for more than ``STARVED_WAIT`` of the flight's
-  wall time.
+  wall time, and
+* it missed more than ``STARVED_MISSED`` deadlines per tick (under 0.01 in a flight on a quiet
+  machine here; 0.3-7 in the starved aborts of clean-clone CI runs), or it aborted before it
+  flew a tick (before arming there are no deadlines to count).
+
+A failed test is skipped when one of its flights was starved, every one of its flights that did
+not end done was starved, and every starved abort handed the vehicle to the autopilot (its hold
+or land accepted, or its own failsafe out of OFFBOARD); otherwise it fails as it was. A client
+that is slow by itself misses deadlines without waiting for a CPU, so it still fails.
 
 Neither line is sharp: in a passing clean-clone run at three workers the flights missed
-0.02-1.2 deadlines per tick and waited 5-72 % of their time, and about a quarter of them were
+0.004-1.2 deadlines per tick and waited 5-72 % of their time, and about a quarter of them were
 above both. So a run with more than ``MOST_STARVED_SKIPS`` such skips fails as a whole
 (``tests/conftest.py``): a machine that busy cannot judge the suite.
-
-A client that is slow by itself misses deadlines without waiting for a CPU, so it still fails.
-And a starved flight must still end safely: one that aborted without handing the vehicle to
-the autopilot (its hold or land accepted, or its own failsafe out of OFFBOARD) fails as it was.
 """
 
 from __future__ import annotations
@@ -38,16 +40,31 @@ SKIP_REASON = "the machine starved the flight"
 
 
 @dataclass(frozen=True)
-class StarvedFlight:
+class Flight:
+    """One ``fly`` summary under a test's directory."""
+
     log_dir: Path
     meta: dict
     cpu: CpuUse
+
+    @property
+    def starved(self) -> bool:
+        """Both witnesses agree; a flight that never armed has no deadlines, so its abort is
+        judged by the kernel's word alone."""
+        wait = self.cpu.wait_share
+        if wait is None or wait <= STARVED_WAIT:
+            return False
+        if self.meta["ticks"] == 0:
+            return self.meta["outcome"] == "aborted"
+        return self.meta["missed_deadlines"] / self.meta["ticks"] > STARVED_MISSED
 
     @property
     def handed_to_the_autopilot(self) -> bool:
         if self.meta["outcome"] != "aborted":
             return True
         action = self.meta.get("abort_action") or ""
+        if not action and self.meta["ticks"] == 0:
+            return True  # it never flew: nothing to hand over
         return action.endswith("MAV_RESULT_ACCEPTED") or (
             action.startswith("left to the vehicle (") and "OFFBOARD" not in action
         )
@@ -57,29 +74,32 @@ class StarvedFlight:
         return (
             f"flight {self.log_dir.relative_to(root)} missed {m['missed_deadlines']} control deadlines over "
             f"{m['ticks']} ticks and waited {self.cpu.cpu_wait:.1f} s of {self.cpu.wall_time:.1f} s for a CPU; "
-            f"it ended {m['outcome']}" + (f" ({m['abort_action']})" if m.get("abort_action") else "")
+            f"it ended {m['outcome']}"
+            + (f" ({m.get('abort_action') or m.get('reason')})" if m["outcome"] != "done" else "")
         )
 
 
-def starved_flights(root: Path) -> list[StarvedFlight]:
-    """The flights logged under ``root`` that the machine starved (both witnesses agree)."""
+def flights_under(root: Path) -> list[Flight]:
+    """The ``fly`` summaries under ``root`` that carry the CPU figures."""
     found = []
     for summary_file in sorted(root.rglob("summary.json")):
         try:
             meta = json.loads(summary_file.read_text())["meta"]
             cpu = CpuUse(**meta["cpu"])
-            share = meta["missed_deadlines"] / max(1, meta["ticks"])
+            int(meta["ticks"]), int(meta["missed_deadlines"]), meta["outcome"]
         except (OSError, ValueError, KeyError, TypeError):
             continue  # not a fly summary (simulate, robustness), or one cut short
-        wait = cpu.wait_share
-        if share > STARVED_MISSED and wait is not None and wait > STARVED_WAIT:
-            found.append(StarvedFlight(summary_file.parent, meta, cpu))
+        found.append(Flight(summary_file.parent, meta, cpu))
     return found
 
 
 def starved_reason(root: Path) -> str | None:
-    """Why a failed test under ``root`` is skipped, or None if it stays failed."""
-    flights = starved_flights(root)
-    if not flights or not all(flight.handed_to_the_autopilot for flight in flights):
+    """Why a failed test under ``root`` is skipped, or None if it stays failed: some flight was
+    starved, every flight that did not end done was starved too, and each starved abort handed
+    the vehicle to the autopilot."""
+    flights = flights_under(root)
+    starved = [flight for flight in flights if flight.starved]
+    unexplained = [flight for flight in flights if flight.meta["outcome"] != "done" and not flight.starved]
+    if not starved or unexplained or not all(flight.handed_to_the_autopilot for flight in starved):
         return None
-    return f"{SKIP_REASON}: " + "; ".join(flight.describe(root) for flight in flights)
+    return f"{SKIP_REASON}: " + "; ".join(flight.describe(root) for flight in starved)

@@ -34,6 +34,7 @@ print(code, [m for m in {HEAVY} if m in sys.modules])
     assert last == "0 []"
 
 
+@pytest.mark.slow  # a fresh interpreter that loads numba: 2-3 s
 def test_a_kernel_runs_its_source_in_plain_python_and_compiles_when_loaded():
     last = _run(
         """
@@ -73,6 +74,7 @@ print(later(1.0), four_times.py_func is four_times.__wrapped__)
     assert last == "2.0 True"
 
 
+@pytest.mark.slow  # a fresh interpreter that loads numba: 2-3 s
 def test_a_flight_skips_numbas_blas_probe_and_a_kernel_that_needs_blas_still_gets_it():
     last = _run(
         """

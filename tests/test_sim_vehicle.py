@@ -147,6 +147,7 @@ def test_the_mode_flown_sets_the_laws_defaults_as_fly_setpoint_does():
     assert overridden.rows == declared.rows
 
 
+@pytest.mark.slow
 def test_a_descent_that_meets_no_ground_is_landed_by_auto_land_as_fly_ends_it():
     """An estimate whose height drifts by more than the mission's ``land.ground_search`` during the
     flight ends the descent in the air; ``fly`` then hands the vehicle to AUTO.LAND, which finds

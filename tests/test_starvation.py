@@ -93,3 +93,20 @@ def test_summaries_without_cpu_figures_are_not_judged(tmp_path):
     (tmp_path / "sim").mkdir()
     (tmp_path / "sim" / "summary.json").write_text("{not json")
     assert starved_reason(tmp_path) is None
+
+
+def test_an_abort_before_arming_is_starved_by_the_kernels_word_and_a_starved_neighbour_excuses_no_other_abort(
+    tmp_path,
+):
+    # the pseudo-terminal test of a clean-clone run: its serial flight lost telemetry before
+    # arming while waiting 1.9 s for a CPU, and its TCP flight, starved too, ended done
+    _flight(tmp_path, "serial", missed=0, ticks=0, waited=5.4, outcome="aborted")
+    _flight(tmp_path, "tcp", missed=1415, ticks=2581, waited=7.5)
+    reason = starved_reason(tmp_path)
+    assert reason is not None and "flight serial missed 0 control deadlines over 0 ticks" in reason
+    assert "flight tcp" in reason
+    # the same abort before arming on a machine that was not starving it is the test's failure
+    (tmp_path / "calm").mkdir()
+    _flight(tmp_path / "calm", "serial", missed=0, ticks=0, waited=1.0, outcome="aborted")
+    _flight(tmp_path / "calm", "tcp", missed=1415, ticks=2581, waited=7.5)
+    assert starved_reason(tmp_path / "calm") is None
