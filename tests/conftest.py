@@ -16,7 +16,7 @@ import subprocess
 import sys
 
 import pytest
-from starvation import MOST_STARVED_SKIPS, SKIP_REASON, starved_reason
+from starvation import MOST_STARVED_SKIPS, SKIP_REASON, failure_line, starved_reason
 
 END_TO_END_MODULES = frozenset(
     {
@@ -87,7 +87,7 @@ def pytest_runtest_makereport(item, call):
     reason = starved_reason(tmp_path)
     if reason is None:
         return
-    failure = f"{call.excinfo.typename}: {(str(call.excinfo.value).strip().splitlines() or [''])[0]}"
+    failure = f"{call.excinfo.typename}: {failure_line(str(call.excinfo.value))}"
     report.outcome = "skipped"
     report.longrepr = (str(item.path), item.location[1], f"Skipped: {item.name}: {reason}; failed: {failure}")
 

@@ -103,3 +103,11 @@ def starved_reason(root: Path) -> str | None:
     if not starved or unexplained or not all(flight.handed_to_the_autopilot for flight in starved):
         return None
     return f"{SKIP_REASON}: " + "; ".join(flight.describe(root) for flight in starved)
+
+
+def failure_line(message: str) -> str:
+    """The line of a failure that says why: the command's own verdict (a test's message is
+    often the tail of a flight's stderr, whose first line is a status line), else the first."""
+    lines = [line.strip() for line in message.splitlines() if line.strip()]
+    verdicts = [line for line in lines if line.startswith("quad-offboard ")]
+    return verdicts[-1] if verdicts else (lines[0] if lines else "")

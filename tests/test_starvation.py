@@ -8,7 +8,7 @@ import sys
 import time
 
 import pytest
-from starvation import starved_reason
+from starvation import failure_line, starved_reason
 
 from offboard.cpu_wait import CpuClock, CpuUse
 
@@ -110,3 +110,13 @@ def test_an_abort_before_arming_is_starved_by_the_kernels_word_and_a_starved_nei
     _flight(tmp_path / "calm", "serial", missed=0, ticks=0, waited=1.0, outcome="aborted")
     _flight(tmp_path / "calm", "tcp", missed=1415, ticks=2581, waited=7.5)
     assert starved_reason(tmp_path / "calm") is None
+
+
+def test_the_failure_named_in_a_skip_is_the_commands_verdict_when_it_gave_one():
+    tail = (
+        "  connecting -  t= 0.00s\n  fly: aborted, vehicle handed to AUTO.LOITER\n"
+        "  quad-offboard fly: aborted: tracking error 1.01 m\n"
+    )
+    assert failure_line(f"first flight:\n{tail}") == "quad-offboard fly: aborted: tracking error 1.01 m"
+    assert failure_line("assert 1 == 0\n+ where 1 = rc") == "assert 1 == 0"
+    assert failure_line("") == ""
