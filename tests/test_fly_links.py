@@ -37,9 +37,9 @@ land: {speed: 0.5}
 """
 
 
-def _mission(tmp_path: Path) -> Path:
+def _mission(tmp_path: Path, text: str = SHORT_MISSION) -> Path:
     path = tmp_path / "short.yaml"
-    path.write_text(SHORT_MISSION)
+    path.write_text(text)
     return path
 
 
@@ -68,11 +68,11 @@ class _Vehicle:
         return self.log_path.read_text()
 
 
-def _fly(tmp_path: Path, url: str) -> tuple[subprocess.CompletedProcess, dict]:
+def _fly(tmp_path: Path, url: str, mission: str = SHORT_MISSION) -> tuple[subprocess.CompletedProcess, dict]:
     tmp_path.mkdir(parents=True, exist_ok=True)
     log_dir = tmp_path / "logs"
     result = subprocess.run(
-        [*CLI, "fly", str(_mission(tmp_path)), "--connect", url, "--log-dir", str(log_dir)],
+        [*CLI, "fly", str(_mission(tmp_path, mission)), "--connect", url, "--log-dir", str(log_dir)],
         capture_output=True,
         text=True,
         timeout=150,
@@ -167,7 +167,11 @@ def test_fly_over_a_pseudo_terminal_pair_then_over_tcp_through_a_dropped_connect
         vehicle = _Vehicle(tmp_path, "--serial", f"{modem.ends[1]}:921600", "--tcp", str(port), speed=1.0)
         proxy = None
         try:
-            serial_run, serial_summary = _fly(tmp_path / "serial", f"serial://{modem.ends[0]}")
+            # the serial bytes pass through this process's relay thread, which a loaded machine
+            # stalled for 0.8-1.6 s before arming in two of five clean-clone CI runs: the mission
+            # allows the line that much silence (the TCP flight keeps the default 0.5 s)
+            relayed = SHORT_MISSION + "limits: {stale_telemetry: 2.0}\n"
+            serial_run, serial_summary = _fly(tmp_path / "serial", f"serial://{modem.ends[0]}", relayed)
             proxy = _DroppingProxy(port, drop_after=2.0)  # 2 s after arming: taking off
             tcp_run, tcp_summary = _fly(tmp_path / "tcp", f"tcp://127.0.0.1:{proxy.port}")
         finally:
