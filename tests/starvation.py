@@ -37,6 +37,7 @@ STARVED_MISSED = 0.25  # missed deadlines per control tick
 STARVED_WAIT = 0.25  # share of the flight's wall time its control loop waited for a CPU
 MOST_STARVED_SKIPS = 5
 SKIP_REASON = "the machine starved the flight"
+FLY_KEYS = {"outcome", "ticks", "missed_deadlines"}  # what a fly summary's meta has and a starved test needs
 
 
 @dataclass(frozen=True)
@@ -86,10 +87,10 @@ def flights_under(root: Path) -> list[Flight]:
         try:
             meta = json.loads(summary_file.read_text())["meta"]
             cpu = CpuUse(**meta["cpu"])
-            int(meta["ticks"]), int(meta["missed_deadlines"]), meta["outcome"]
         except (OSError, ValueError, KeyError, TypeError):
             continue  # not a fly summary (simulate, robustness), or one cut short
-        found.append(Flight(summary_file.parent, meta, cpu))
+        if meta.keys() >= FLY_KEYS:
+            found.append(Flight(summary_file.parent, meta, cpu))
     return found
 
 

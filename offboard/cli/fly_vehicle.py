@@ -327,8 +327,8 @@ def _report(summary, extra, log_dir: Path, prefix: str = "") -> None:
             line += f" (telemetry {extra['telemetry_hz']:.0f} Hz of {extra['telemetry_asked_hz']:.0f} asked)"
         if extra.get("latency_p99_ms") is not None:
             line += f", latency p99 {extra['latency_p99_ms']:.2f} ms"
-    cpu = CpuUse(**extra["cpu"]) if "cpu" in extra else None
-    if cpu is not None and cpu.overloaded:
+    cpu = CpuUse(**extra["cpu"])
+    if cpu.overloaded:
         waited = f"{cpu.cpu_wait:.1f} s of {cpu.wall_time:.1f} s"
         line += f"; the control loop waited {waited} for a CPU (an overloaded machine)"
     print(line, file=sys.stderr)
