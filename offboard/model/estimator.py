@@ -33,6 +33,13 @@ metres per second of velocity. The parameters (``EstimatorParams``) live in a
 vehicle preset's ``estimator`` section with their source: ``px4_sih``'s are measured from PX4
 SITL ULogs by ``tools/measure_px4_estimator.py`` (estimate minus SIH's ground truth). Pure and
 deterministic for a seed (``numpy.random.default_rng``); no I/O.
+
+One output's arithmetic is the numba kernel :func:`estimate_step`, over plain float64 arrays
+(the parameters it reads packed by :func:`estimator_settings`, the biases and the low-passed
+error in a ``memory`` array, the output's 21 standard normals in ``noise``), so that a compiled
+simulation loop runs the very code :class:`EstimatorModel` calls. The model draws each output's
+normals from its generator one row at a time, in order: a loop that draws them in one block
+(:meth:`EstimatorModel.draw_noise`) right after ``reset`` gets the same rows.
 """
 
 from __future__ import annotations
@@ -44,11 +51,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import NDArray
 from pydantic import ConfigDict, Field
 
 from offboard.errors import InputError
 from offboard.input_numbers import NumbersOnly, relocated
 from offboard.model.frames import euler_to_quaternion
+from offboard.model.jit import njit
 from offboard.model.state import State
 
 if TYPE_CHECKING:
@@ -57,6 +66,56 @@ if TYPE_CHECKING:
 ESTIMATOR_CHOICES = ("ideal", "px4_sih")
 GROUND_HEIGHT = 0.02  # m
 REST_SPEED = 0.1  # m/s
+NOISE_PER_OUTPUT = 21  # standard normals drawn for each output
+Array = NDArray[np.float64]
+
+# the settings array of estimate_step: the EstimatorParams fields it reads, in this order
+ESTIMATOR_SETTINGS = (
+    "position_noise_xy",
+    "position_noise_z",
+    "position_bias_xy",
+    "position_bias_z",
+    "bias_time_constant",
+    "position_smoothing_xy",
+    "position_smoothing_z",
+    "velocity_noise",
+    "velocity_bias",
+    "velocity_bias_time_constant",
+    "heading_noise",
+    "heading_bias",
+    "attitude_noise",
+    "attitude_bias",
+    "attitude_bias_time_constant",
+    "rate_noise",
+    "rest_noise_scale",
+)
+(
+    SETTING_POSITION_NOISE_XY,
+    SETTING_POSITION_NOISE_Z,
+    SETTING_POSITION_BIAS_XY,
+    SETTING_POSITION_BIAS_Z,
+    SETTING_BIAS_TIME_CONSTANT,
+    SETTING_POSITION_SMOOTHING_XY,
+    SETTING_POSITION_SMOOTHING_Z,
+    SETTING_VELOCITY_NOISE,
+    SETTING_VELOCITY_BIAS,
+    SETTING_VELOCITY_BIAS_TIME_CONSTANT,
+    SETTING_HEADING_NOISE,
+    SETTING_HEADING_BIAS,
+    SETTING_ATTITUDE_NOISE,
+    SETTING_ATTITUDE_BIAS,
+    SETTING_ATTITUDE_BIAS_TIME_CONSTANT,
+    SETTING_RATE_NOISE,
+    SETTING_REST_NOISE_SCALE,
+) = range(len(ESTIMATOR_SETTINGS))
+ESTIMATOR_SETTINGS_SIZE = len(ESTIMATOR_SETTINGS)
+# the memory array of estimate_step (the first slot of each): the position bias (x, y, z), the
+# low-passed position error (x, y, z), the velocity bias (x, y, z), the heading bias, the tilt
+# bias (roll, pitch)
+MEMORY_POSITION_BIAS, MEMORY_POSITION_ERROR, MEMORY_VELOCITY_BIAS = 0, 3, 6
+MEMORY_HEADING_BIAS, MEMORY_TILT_BIAS = 9, 10
+ESTIMATOR_MEMORY_SIZE = 12
+ESTIMATE_SIZE = 13  # estimate_step's out: t and the twelve State values in State's order
 
 
 class EstimatorParams(NumbersOnly):
@@ -125,12 +184,101 @@ def load_estimator(choice: str | Path | None, vehicle: VehicleParams | None = No
         raise InputError(f"estimator {text}: {where}: {first['msg']}") from None
 
 
+def estimator_settings(params: EstimatorParams) -> Array:
+    """The settings array :func:`estimate_step` reads (:data:`ESTIMATOR_SETTINGS`' fields of ``params``)."""
+    return np.array([getattr(params, name) for name in ESTIMATOR_SETTINGS], dtype=np.float64)
+
+
+@njit(cache=True, error_model="numpy")
+def estimate_step(
+    settings: Array,
+    memory: Array,
+    noise: Array,
+    t: float,
+    dt: float,
+    x: float,
+    y: float,
+    z: float,
+    vx: float,
+    vy: float,
+    vz: float,
+    roll: float,
+    pitch: float,
+    yaw: float,
+    p: float,
+    q: float,
+    r: float,
+    out: Array,
+) -> None:
+    """One output: the estimate at ``t`` of the true state (x ... r), ``dt`` after the last
+    output, into ``out`` (t, x, y, z, vx, vy, vz, roll, pitch, yaw, p, q, r); the biases and the
+    low-passed error in ``memory`` move on. ``noise``: this output's 21 standard normals (0-2
+    the position bias, 3 the heading bias, 4-6 the velocity bias, 7 the heading, 8-18 the white
+    noise of x ... r in order but the heading, 19-20 the tilt bias)."""
+    quiet = 1.0
+    if z <= GROUND_HEIGHT and vx * vx + vy * vy + vz * vz < REST_SPEED * REST_SPEED:
+        # at rest on the ground: the biases hold, the velocity bias is zero, the noise is quieter
+        dt = 0.0
+        for axis in range(3):
+            memory[MEMORY_VELOCITY_BIAS + axis] = 0.0
+        quiet = settings[SETTING_REST_NOISE_SCALE]
+    a = math.exp(-dt / settings[SETTING_BIAS_TIME_CONSTANT])
+    s = math.sqrt(max(0.0, 1.0 - a * a))
+    b = MEMORY_POSITION_BIAS
+    memory[b] = a * memory[b] + s * settings[SETTING_POSITION_BIAS_XY] * noise[0]
+    memory[b + 1] = a * memory[b + 1] + s * settings[SETTING_POSITION_BIAS_XY] * noise[1]
+    memory[b + 2] = a * memory[b + 2] + s * settings[SETTING_POSITION_BIAS_Z] * noise[2]
+    e = MEMORY_POSITION_ERROR
+    for axis in range(3):
+        smoothing = settings[SETTING_POSITION_SMOOTHING_XY] if axis < 2 else settings[SETTING_POSITION_SMOOTHING_Z]
+        kept = math.exp(-dt / smoothing) if smoothing > 0.0 else 0.0
+        memory[e + axis] = kept * memory[e + axis] + (1.0 - kept) * memory[b + axis]
+    aa = math.exp(-dt / settings[SETTING_ATTITUDE_BIAS_TIME_CONSTANT])
+    sa = math.sqrt(max(0.0, 1.0 - aa * aa))
+    h = MEMORY_HEADING_BIAS
+    memory[h] = aa * memory[h] + sa * settings[SETTING_HEADING_BIAS] * noise[3]
+    tilt = MEMORY_TILT_BIAS
+    memory[tilt] = aa * memory[tilt] + sa * settings[SETTING_ATTITUDE_BIAS] * noise[19]
+    memory[tilt + 1] = aa * memory[tilt + 1] + sa * settings[SETTING_ATTITUDE_BIAS] * noise[20]
+    av = math.exp(-dt / settings[SETTING_VELOCITY_BIAS_TIME_CONSTANT])
+    sv = math.sqrt(max(0.0, 1.0 - av * av)) * settings[SETTING_VELOCITY_BIAS]
+    v = MEMORY_VELOCITY_BIAS
+    for axis in range(3):
+        memory[v + axis] = av * memory[v + axis] + sv * noise[4 + axis]
+    xy = quiet * settings[SETTING_POSITION_NOISE_XY]
+    vertical = quiet * settings[SETTING_POSITION_NOISE_Z]
+    vel = quiet * settings[SETTING_VELOCITY_NOISE]
+    att = quiet * settings[SETTING_ATTITUDE_NOISE]
+    rate = quiet * settings[SETTING_RATE_NOISE]
+    heading = yaw + memory[h] + quiet * settings[SETTING_HEADING_NOISE] * noise[7]
+    out[0] = t
+    out[1] = x + memory[e] + xy * noise[8]
+    out[2] = y + memory[e + 1] + xy * noise[9]
+    out[3] = z + memory[e + 2] + vertical * noise[10]
+    out[4] = vx + memory[v] + vel * noise[11]
+    out[5] = vy + memory[v + 1] + vel * noise[12]
+    out[6] = vz + memory[v + 2] + vel * noise[13]
+    out[7] = roll + memory[tilt] + att * noise[14]
+    out[8] = pitch + memory[tilt + 1] + att * noise[15]
+    out[9] = math.atan2(math.sin(heading), math.cos(heading))
+    out[10] = p + rate * noise[16]
+    out[11] = q + rate * noise[17]
+    out[12] = r + rate * noise[18]
+
+
 class EstimatorModel:
-    """``update(state)`` once per control period -> the estimate (a State) reported now."""
+    """``update(state)`` once per control period -> the estimate (a State) reported now.
+
+    ``settings`` (the parameters :func:`estimate_step` reads) and ``memory`` (its biases and
+    error, rewritten in place by ``reset``) are the kernel's arrays; the bias attributes are
+    copies read from ``memory``."""
 
     def __init__(self, params: EstimatorParams, seed: int = 0) -> None:
         self.params = params
         self.output_rate_hz = params.output_rate_hz
+        self.settings = estimator_settings(params)
+        self.memory = np.zeros(ESTIMATOR_MEMORY_SIZE)
+        self._out = np.zeros(ESTIMATE_SIZE)
         self.reset(seed)
 
     def describe(self) -> dict[str, Any]:
@@ -144,14 +292,47 @@ class EstimatorModel:
         self._next_output = -math.inf
         self._last_output_t: float | None = None
         self.output: State | None = None
-        # the biases start from their stationary distribution
-        self.position_bias = (
-            self.rng.standard_normal(3) * (p.position_bias_xy, p.position_bias_xy, p.position_bias_z)
-        ).tolist()
-        self.velocity_bias = (self.rng.standard_normal(3) * p.velocity_bias).tolist()
-        self.heading_bias = float(self.rng.standard_normal() * p.heading_bias)
-        self.tilt_bias = (self.rng.standard_normal(2) * p.attitude_bias).tolist()
-        self.position_error = list(self.position_bias)
+        # the biases start from their stationary distribution, the error at the position bias
+        memory = self.memory
+        b, e, v, tilt = MEMORY_POSITION_BIAS, MEMORY_POSITION_ERROR, MEMORY_VELOCITY_BIAS, MEMORY_TILT_BIAS
+        memory[b : b + 3] = self.rng.standard_normal(3) * (p.position_bias_xy, p.position_bias_xy, p.position_bias_z)
+        memory[v : v + 3] = self.rng.standard_normal(3) * p.velocity_bias
+        memory[MEMORY_HEADING_BIAS] = self.rng.standard_normal() * p.heading_bias
+        memory[tilt : tilt + 2] = self.rng.standard_normal(2) * p.attitude_bias
+        memory[e : e + 3] = memory[b : b + 3]
+
+    def draw_noise(self, outputs: int) -> Array:
+        """The standard normals of the next ``outputs`` outputs, one row of 21 each: the rows
+        ``update`` would draw (the generator's draws are sequential)."""
+        return self.rng.standard_normal((outputs, NOISE_PER_OUTPUT))
+
+    def _copy(self, slot: int, size: int) -> list[float]:
+        return [float(value) for value in self.memory[slot : slot + size]]
+
+    @property
+    def position_bias(self) -> list[float]:
+        """The position bias [m, ENU] now (a copy)."""
+        return self._copy(MEMORY_POSITION_BIAS, 3)
+
+    @property
+    def position_error(self) -> list[float]:
+        """The low-passed position error [m, ENU] the estimate carries now (a copy)."""
+        return self._copy(MEMORY_POSITION_ERROR, 3)
+
+    @property
+    def velocity_bias(self) -> list[float]:
+        """The velocity bias [m/s, ENU] now (a copy)."""
+        return self._copy(MEMORY_VELOCITY_BIAS, 3)
+
+    @property
+    def heading_bias(self) -> float:
+        """The heading bias [rad] now."""
+        return float(self.memory[MEMORY_HEADING_BIAS])
+
+    @property
+    def tilt_bias(self) -> list[float]:
+        """The roll and pitch bias [rad] now (a copy)."""
+        return self._copy(MEMORY_TILT_BIAS, 2)
 
     def believed_attitude(self, state: State) -> tuple[float, float, float, float] | None:
         """The attitude (FLU->ENU quaternion) an autopilot whose attitude loop runs on this
@@ -185,54 +366,25 @@ class EstimatorModel:
         return self.output
 
     def _estimate(self, truth: State, t: float, dt: float) -> State:
-        p = self.params
-        n = self.rng.standard_normal(21).tolist()
-        at_rest = (
-            truth.z <= GROUND_HEIGHT
-            and truth.vx * truth.vx + truth.vy * truth.vy + truth.vz * truth.vz < REST_SPEED * REST_SPEED
-        )
-        quiet = 1.0
-        if at_rest:
-            dt = 0.0
-            self.velocity_bias = [0.0, 0.0, 0.0]
-            quiet = p.rest_noise_scale
-        a = math.exp(-dt / p.bias_time_constant)
-        s = math.sqrt(max(0.0, 1.0 - a * a))
-        b = self.position_bias
-        b[0] = a * b[0] + s * p.position_bias_xy * n[0]
-        b[1] = a * b[1] + s * p.position_bias_xy * n[1]
-        b[2] = a * b[2] + s * p.position_bias_z * n[2]
-        e = self.position_error
-        for axis, smoothing in enumerate((p.position_smoothing_xy, p.position_smoothing_xy, p.position_smoothing_z)):
-            kept = math.exp(-dt / smoothing) if smoothing > 0.0 else 0.0
-            e[axis] = kept * e[axis] + (1.0 - kept) * b[axis]
-        aa = math.exp(-dt / p.attitude_bias_time_constant)
-        sa = math.sqrt(max(0.0, 1.0 - aa * aa))
-        self.heading_bias = aa * self.heading_bias + sa * p.heading_bias * n[3]
-        tilt = self.tilt_bias
-        tilt[0] = aa * tilt[0] + sa * p.attitude_bias * n[19]
-        tilt[1] = aa * tilt[1] + sa * p.attitude_bias * n[20]
-        av = math.exp(-dt / p.velocity_bias_time_constant)
-        sv = math.sqrt(max(0.0, 1.0 - av * av)) * p.velocity_bias
-        v = self.velocity_bias
-        for axis in range(3):
-            v[axis] = av * v[axis] + sv * n[4 + axis]
-        xy, z, vel = quiet * p.position_noise_xy, quiet * p.position_noise_z, quiet * p.velocity_noise
-        att, rate = quiet * p.attitude_noise, quiet * p.rate_noise
-        yaw = truth.yaw + self.heading_bias + quiet * p.heading_noise * n[7]
-        yaw = math.atan2(math.sin(yaw), math.cos(yaw))
-        return State(
+        out = self._out
+        estimate_step(
+            self.settings,
+            self.memory,
+            self.rng.standard_normal(NOISE_PER_OUTPUT),
             t,
-            truth.x + e[0] + xy * n[8],
-            truth.y + e[1] + xy * n[9],
-            truth.z + e[2] + z * n[10],
-            truth.vx + v[0] + vel * n[11],
-            truth.vy + v[1] + vel * n[12],
-            truth.vz + v[2] + vel * n[13],
-            truth.roll + tilt[0] + att * n[14],
-            truth.pitch + tilt[1] + att * n[15],
-            yaw,
-            truth.p + rate * n[16],
-            truth.q + rate * n[17],
-            truth.r + rate * n[18],
+            dt,
+            truth.x,
+            truth.y,
+            truth.z,
+            truth.vx,
+            truth.vy,
+            truth.vz,
+            truth.roll,
+            truth.pitch,
+            truth.yaw,
+            truth.p,
+            truth.q,
+            truth.r,
+            out,
         )
+        return State(*out.tolist())
