@@ -1,6 +1,7 @@
 """The estimator model (offboard.model.estimator): rate, delay, noise and bias statistics, seeds,
-rest on the ground, the px4_sih preset's section, refused files, and its use by simulate and the
-mock vehicle's telemetry."""
+rest on the ground, its kernel fed noise drawn in one block (from Python and from compiled code),
+the px4_sih preset's section, refused files, and its use by simulate and the mock vehicle's
+telemetry."""
 
 from __future__ import annotations
 
@@ -11,9 +12,17 @@ import pytest
 
 from offboard.errors import InputError
 from offboard.missions import load_mission
-from offboard.model.estimator import EstimatorModel, EstimatorParams, load_estimator
+from offboard.model.estimator import (
+    ESTIMATOR_MEMORY_SIZE,
+    ESTIMATOR_SETTINGS_SIZE,
+    EstimatorModel,
+    EstimatorParams,
+    estimate_step,
+    load_estimator,
+)
+from offboard.model.jit import njit
 from offboard.model.params import load_params
-from offboard.model.state import State
+from offboard.model.state import STATE_FIELDS, State
 from offboard.sim import simulate
 
 
@@ -138,6 +147,78 @@ def test_biases_hold_on_the_ground_at_rest():
     estimates = [model.update(State(k * 0.004)) for k in range(1000)]
     z = {round(e.z, 12) for e in estimates}
     assert len(z) == 1 and all(e.vz == 0.0 for e in estimates)
+
+
+EVERY_ERROR = EstimatorParams(
+    source="test",
+    position_noise_xy=0.011,
+    position_noise_z=0.013,
+    position_bias_xy=0.21,
+    position_bias_z=0.33,
+    bias_time_constant=3.0,
+    position_smoothing_xy=0.4,
+    position_smoothing_z=0.7,
+    velocity_noise=0.03,
+    velocity_bias=0.2,
+    velocity_bias_time_constant=1.5,
+    heading_noise=0.01,
+    heading_bias=0.05,
+    attitude_noise=0.004,
+    attitude_bias=0.02,
+    attitude_bias_time_constant=4.0,
+    rate_noise=0.02,
+    rest_noise_scale=0.3,
+)
+
+
+def _outputs(model: EstimatorModel, count: int):
+    """Truth at rest on the ground, then climbing and turning with its yaw past pi, called at the
+    output rate: ``(times, output intervals, truths as rows of 12, the estimates as rows of 13)``."""
+    period = 1.0 / model.output_rate_hz
+    times = np.arange(count) * period
+    truths = np.zeros((count, 12))
+    for k, t in enumerate(times):
+        if k >= 20:
+            s = t - times[20]
+            truths[k] = (s, 0.5 * s, 0.8 * s, 1.0, 0.5, 0.8, 0.1, -0.05, 3.0 + s, 0.2, 0.1, 1.0)
+    estimates = [model.update(State(t, *truth)) for t, truth in zip(times.tolist(), truths.tolist(), strict=True)]
+    dts = np.diff(times, prepend=times[0] - period)
+    return times, dts, truths, np.array([[getattr(e, f) for f in ("t", *STATE_FIELDS)] for e in estimates])
+
+
+def test_the_noise_rows_update_draws_are_the_rows_of_one_block_draw():
+    count = 200
+    times, dts, truths, estimates = _outputs(EstimatorModel(EVERY_ERROR, seed=3), count)
+    assert len(set(estimates[:, 0])) == count  # each call made an output
+    model = EstimatorModel(EVERY_ERROR, seed=3)
+    assert model.settings.shape == (ESTIMATOR_SETTINGS_SIZE,) and model.memory.shape == (ESTIMATOR_MEMORY_SIZE,)
+    noise = model.draw_noise(count)
+    out = np.zeros((count, 13))
+    for k in range(count):
+        estimate_step(model.settings, model.memory, noise[k], times[k], dts[k], *truths[k], out[k])
+    assert np.array_equal(out, estimates)
+    assert estimates[0, 3] != 0.0 and estimates[-1, 9] < 0.0  # a biased estimate at rest; the heading wrapped
+
+
+@njit(error_model="numpy")
+def _fly_compiled(settings, memory, noise, times, dts, truths, out):
+    for k in range(times.shape[0]):
+        s = truths[k]
+        estimate_step(
+            settings, memory, noise[k], times[k], dts[k], s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8], s[9],
+            s[10], s[11], out[k],
+        )  # fmt: skip
+
+
+def test_compiled_code_calling_the_kernel_makes_the_models_estimates():
+    count = 200
+    reference = EstimatorModel(EVERY_ERROR, seed=4)
+    times, dts, truths, estimates = _outputs(reference, count)
+    model = EstimatorModel(EVERY_ERROR, seed=4)
+    out = np.zeros((count, 13))
+    _fly_compiled(model.settings, model.memory, model.draw_noise(count), times, dts, truths, out)
+    assert np.array_equal(out, estimates) and np.array_equal(model.memory, reference.memory)
+    assert model.tilt_bias == reference.tilt_bias and model.heading_bias == reference.heading_bias
 
 
 def test_the_px4_sih_preset_carries_its_measured_section_and_bad_files_are_refused(tmp_path):
