@@ -21,6 +21,7 @@ from offboard.control.px4_cascade import (
     filtered_derivative,
     limit_tilt,
 )
+from offboard.control.px4_cascade.rate_loop import RATE_RESTART
 from offboard.errors import InputError
 from offboard.model import frames
 from offboard.model.params import load_params
@@ -378,11 +379,11 @@ def test_the_baselines_rate_filters_follow_the_step_and_ignore_its_jitter():
     loop = law.rate_loop
     loop.update((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.004)
     loop.update((0.1, 0.0, 0.0), (0.0, 0.0, 0.0), 0.004)
-    rest = loop._previous
+    rest, settings = loop.state.copy(), loop.settings.copy()
     loop.follow_sample_rate(0.0041)  # 244 Hz: within 10 % of 250, the filters keep their state
-    assert loop._previous == rest
+    assert loop.state.tolist() == rest.tolist() and loop.settings.tolist() == settings.tolist()
     loop.follow_sample_rate(0.01)  # 100 Hz: refitted and restarted
-    assert loop._filter_settings == (pytest.approx(100.0), 0.0, 30.0) and loop._previous is None
+    assert loop._filter_settings == (pytest.approx(100.0), 0.0, 30.0) and loop.state[RATE_RESTART] == 1.0
 
 
 def test_the_baselines_filter_cutoffs_are_validated_by_name():

@@ -75,6 +75,7 @@ INVERSION = "offboard/model/inversion.py"
 CHANNELS = "offboard/control/channels.py"
 FILTERS = "offboard/control/px4_cascade/filters.py"
 RATE_LOOP = "offboard/control/px4_cascade/rate_loop.py"
+RATE_KERNEL = "offboard/control/px4_cascade/rate_kernel.py"
 FRAMES = "offboard/model/frames.py"
 ESTIMATOR_MODEL = "offboard/model/estimator.py"
 SETPOINTS = "offboard/link/setpoints.py"
@@ -212,8 +213,13 @@ MUTANTS = [
     # the mock vehicle's rate loop behind PX4's gyro filters, a control period late
     Mutant("gyro filter prewarp", FILTERS, "math.tan(math.pi * cutoff_hz", "math.tan(2.0 * math.pi * cutoff_hz"),
     Mutant("gyro filter damping", FILTERS, "damping = math.sqrt(2.0) * warped", "damping = 2.0 * warped"),
-    Mutant("gyro filter skipped", RATE_LOOP, "filtered = self._gyro.apply(rates)", "filtered = rates"),
-    Mutant("D term unfiltered", RATE_LOOP, "self._acceleration = self._dgyro.apply(", "self._acceleration = ("),
+    Mutant(
+        "gyro filter skipped",
+        RATE_KERNEL,
+        "filtered = (_gyro(state, settings, 0, p), _gyro(state, settings, 1, q), _gyro(state, settings, 2, r))",
+        "filtered = (p, q, r)",
+    ),
+    Mutant("D term unfiltered", RATE_KERNEL, "= _dgyro(state, settings, axis, derivative)", "= derivative"),
     Mutant(
         "rate setpoint on time",
         "offboard/vehicle/autopilot.py",

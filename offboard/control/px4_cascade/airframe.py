@@ -14,6 +14,7 @@ from offboard import mixers
 from offboard.control.px4_cascade.attitude import AttitudeControl
 from offboard.control.px4_cascade.position import PositionControl
 from offboard.control.px4_cascade.rate import RateControl
+from offboard.control.px4_cascade.rate_kernel import torque_of_normalised
 from offboard.model.jit import load_kernels
 from offboard.model.params import VehicleParams
 
@@ -110,9 +111,9 @@ class Airframe:
         return thrust / self.max_thrust
 
     def torque(self, normalised: Sequence[float]) -> tuple[float, float, float]:
-        """Body torque [N m] of a normalised one."""
+        """Body torque [N m] of a normalised one (:func:`torque_of_normalised`, the rate loop's)."""
         sx, sy, sz = self.torque_scale
-        return normalised[0] * sx, normalised[1] * sy, normalised[2] * sz
+        return torque_of_normalised(float(normalised[0]), float(normalised[1]), float(normalised[2]), sx, sy, sz)
 
     def normalised_torque(self, torque: Sequence[float]) -> tuple[float, float, float]:
         sx, sy, sz = self.torque_scale
