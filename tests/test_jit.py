@@ -75,6 +75,37 @@ print(later(1.0), four_times.py_func is four_times.__wrapped__)
 
 
 @pytest.mark.slow  # a fresh interpreter that loads numba: 2-3 s
+def test_a_kernel_calls_the_plain_helpers_it_names_through_their_kernels():
+    last = _run(
+        """
+import sys
+from offboard.model.jit import njit, plain_python
+
+def halve(x):
+    return 0.5 * x
+
+halve_compiled = njit("float64(float64)")(halve)
+
+def quarter(x):
+    return halve(halve(x))  # plain: CPython calls the plain helper
+
+quarter_compiled = njit()(quarter)
+
+assert quarter(3.0) == 0.75 and "numba" not in sys.modules
+with plain_python():
+    assert quarter_compiled(3.0) == 0.75 and "numba" not in sys.modules
+
+@njit("float64(float64)")
+def eighth(x):
+    return quarter_compiled(halve(x))  # a kernel naming a plain helper and a kernel
+
+print(eighth(3.0), quarter_compiled(3.0), halve_compiled.loaded, quarter.__globals__["halve"] is halve)
+"""
+    )
+    assert last == "0.375 0.75 True True"
+
+
+@pytest.mark.slow  # a fresh interpreter that loads numba: 2-3 s
 def test_a_flight_skips_numbas_blas_probe_and_a_kernel_that_needs_blas_still_gets_it():
     last = _run(
         """

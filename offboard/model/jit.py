@@ -14,10 +14,14 @@ the loading of every kernel from its cache take about a second). So ``njit`` her
 * a call of the kernel, or the compilation of a kernel that calls it.
 
 A compiled kernel calls a :class:`Kernel` it names as it calls a numba dispatcher (numba types
-it as its dispatcher). Any other attribute (``signatures``, ``py_func``, ``targetoptions``)
-is the dispatcher's. For the type checker a kernel is the plain function it compiles: it is
-called exactly as that function. A signature may be given as a function that returns it, for
-one built of ``numba.types`` (imported only when the kernel compiles).
+it as its dispatcher). It calls a plain function it names as a global (``from m import f``, not
+``m.f``) that has a kernel of its own (``f_compiled = njit(...)(f)``) through that kernel: numba
+compiles the kernel's function with such names bound to their kernels (:func:`_calling_kernels`),
+so a formula written once on plain helpers runs as those helpers in CPython and as their kernels
+in a kernel, with no numba on the Python side. Any other attribute (``signatures``, ``py_func``,
+``targetoptions``) is the dispatcher's. For the type checker a kernel is the plain function it
+compiles: it is called exactly as that function. A signature may be given as a function that
+returns it, for one built of ``numba.types`` (imported only when the kernel compiles).
 
 Inside :func:`plain_python` (``check`` building a law to judge its gains) every kernel runs
 its own source in CPython and nothing is loaded: the same code, without numba."""
@@ -36,6 +40,8 @@ from typing import Any, TypeVar, cast
 Function = TypeVar("Function", bound=Callable[..., Any])
 
 _defined: list[Kernel] = []
+_kernel_of: dict[Callable[..., Any], Kernel] = {}  # the first kernel defined of each plain function
+_user_cache_dirs: list[str] = []  # numba's CACHE_DIR as the user set it, while kernels are built
 _loaded = False  # load_kernels() has run: a kernel defined from now on compiles at once
 _plain = 0  # inside plain_python(): kernels run their source in CPython
 # one thread loads at a time (the embedded mock and the client build theirs side by side); re-entrant:
@@ -62,8 +68,9 @@ class Kernel:
                     from numba import njit as numba_njit
 
                     signature = (s() if isinstance(s, types.FunctionType) else s for s in self._signature)
+                    function = _calling_kernels(self)  # its helpers' kernels are built first, each cached as its own
                     with _cache_keyed_on_sources(self.py_func.__module__, bool(self._options.get("cache"))):
-                        self._dispatcher = numba_njit(*signature, **self._options)(self.py_func)
+                        self._dispatcher = numba_njit(*signature, **self._options)(function)
         return self._dispatcher
 
     @property
@@ -87,6 +94,44 @@ class Kernel:
     def __repr__(self) -> str:
         state = "loaded" if self.loaded else "not loaded"
         return f"<kernel {self.py_func.__module__}.{self.py_func.__qualname__} ({state})>"
+
+
+def _global_names(code: types.CodeType) -> Iterator[str]:
+    yield from code.co_names
+    for constant in code.co_consts:
+        if isinstance(constant, types.CodeType):
+            yield from _global_names(constant)
+
+
+def _calling_kernels(kernel: Kernel) -> Callable[..., Any]:
+    """The function numba compiles for ``kernel``: its plain function, or, where that reads
+    global names holding plain functions that have a kernel (other than this one), the same
+    code with those names bound to their kernels' dispatchers (numba cannot call a plain
+    function; it inlines a dispatcher's own ``py_func``). The globals are read now, when the
+    kernel is first built. Another kernel inlines a :class:`Kernel` from its plain function,
+    so one that calls such helpers is not inlined."""
+    function = kernel.py_func
+    if not isinstance(function, types.FunctionType):
+        return function
+    namespace = function.__globals__
+    helpers: dict[str, Kernel] = {}
+    for name in set(_global_names(function.__code__)):
+        value = namespace.get(name)
+        helper = _kernel_of.get(value) if isinstance(value, types.FunctionType) else None
+        if helper is not None and helper is not kernel:
+            helpers[name] = helper
+    if not helpers:
+        return function
+    if kernel._options.get("inline", "never") != "never":
+        raise TypeError(f"{kernel!r} calls {', '.join(sorted(helpers))} through their kernels: it cannot be inlined")
+    swaps = {name: helper.compiled() for name, helper in helpers.items()}
+    bound = types.FunctionType(
+        function.__code__, {**namespace, **swaps}, function.__name__, function.__defaults__, function.__closure__
+    )
+    bound.__kwdefaults__ = function.__kwdefaults__
+    bound.__qualname__ = function.__qualname__
+    bound.__doc__ = function.__doc__
+    return bound
 
 
 def _kernel_named(module: str, qualname: str) -> Kernel:
@@ -117,12 +162,16 @@ def _cache_keyed_on_sources(module_name: str, cached: bool) -> Iterator[None]:
 
     config: Any = importlib.import_module("numba.core.config")  # its settings are set at run time
 
-    user_cache_dir = config.CACHE_DIR
+    previous = config.CACHE_DIR
+    # a kernel built while another builds (a helper it calls) is cached under the user's root too
+    user_cache_dir = _user_cache_dirs[0] if _user_cache_dirs else previous
     config.CACHE_DIR = module_cache_dir(module_name, _defines_kernels, user_cache_dir)
+    _user_cache_dirs.append(user_cache_dir)
     try:
         yield
     finally:
-        config.CACHE_DIR = user_cache_dir
+        _user_cache_dirs.pop()
+        config.CACHE_DIR = previous
 
 
 _taught = False
@@ -220,6 +269,7 @@ def njit(*signature: Any, **options: Any) -> Callable[[Function], Function]:
         kernel = Kernel(function, signature, options)
         with _loading:
             _defined.append(kernel)
+            _kernel_of.setdefault(function, kernel)
             if _loaded:
                 kernel.compiled()
         return cast(Function, kernel)
