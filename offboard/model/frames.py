@@ -25,12 +25,15 @@ where numpy's per-call overhead on 3-vectors would dominate.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
-from typing import Any, overload
+from collections.abc import Sequence
 
 import numpy as np
-from numpy.typing import NDArray
 
+from offboard.model.frame_axes import Array as Array
+from offboard.model.frame_axes import enu_to_ned as enu_to_ned
+from offboard.model.frame_axes import flu_to_frd as flu_to_frd
+from offboard.model.frame_axes import frd_to_flu as frd_to_flu
+from offboard.model.frame_axes import ned_to_enu as ned_to_enu
 from offboard.model.jit import njit
 
 Quaternion = tuple[float, float, float, float]
@@ -50,8 +53,12 @@ def wrap_angle(angle: float) -> float:
     return (angle + math.pi) % _TWO_PI - math.pi
 
 
-# Compiled for float64 (cached), for numba kernels: the control laws' compiled step.
+# Compiled for float64 (cached), for numba kernels (the control laws' step, the setpoints' arithmetic);
+# a kernel that names one of these plain functions calls its ``*_compiled`` kernel (offboard.model.jit).
 _COMPILED = {"cache": True, "error_model": "numpy"}
+_Q = "UniTuple(float64, 4)"
+_V = "UniTuple(float64, 3)"
+_ANGLES = "(float64, float64, float64)"
 wrap_angle_compiled = njit("float64(float64)", **_COMPILED)(wrap_angle)
 
 
@@ -107,6 +114,11 @@ def body_rates_to_euler_rates(roll: float, pitch: float, p: float, q: float, r: 
     return (p + (sf * q + cf * r) * tt, cf * q - sf * r, (sf * q + cf * r) / ct)
 
 
+body_rates_to_euler_rates_compiled = njit(
+    "UniTuple(float64, 3)(float64, float64, float64, float64, float64)", **_COMPILED
+)(body_rates_to_euler_rates)
+
+
 def euler_rates_to_body_rates(
     roll: float, pitch: float, roll_rate: float, pitch_rate: float, yaw_rate: float
 ) -> Vector3:
@@ -143,6 +155,9 @@ def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> Quaternion:
         cf * st * cp + sf * ct * sp,
         cf * ct * sp - sf * st * cp,
     )
+
+
+euler_to_quaternion_compiled = njit(f"{_Q}{_ANGLES}", **_COMPILED)(euler_to_quaternion)
 
 
 def quaternion_to_euler(q: Sequence[float]) -> Vector3:
@@ -182,15 +197,28 @@ def quaternion_multiply(a: Sequence[float], b: Sequence[float]) -> Quaternion:
     )
 
 
+quaternion_multiply_compiled = njit(f"{_Q}({_Q}, {_Q})", **_COMPILED)(quaternion_multiply)
+
+
 def quaternion_conjugate(q: Sequence[float]) -> Quaternion:
     """The inverse rotation of a unit quaternion."""
     w, x, y, z = q
     return (w, -x, -y, -z)
 
 
+quaternion_conjugate_compiled = njit(f"{_Q}({_Q})", **_COMPILED)(quaternion_conjugate)
+
+
 def is_unit_quaternion(q: Sequence[float]) -> bool:
     """Whether ``q`` is a rotation as MAVLink carries one: finite, of norm 0.5 to 1.5."""
     return 0.25 < sum(v * v for v in q) < 2.25  # false for NaN
+
+
+class UnnormalisableQuaternion(ValueError):
+    """A quaternion of norm zero or not finite, its components the arguments (as a kernel raises it)."""
+
+    def __str__(self) -> str:
+        return f"cannot normalise quaternion {self.args!r}"
 
 
 def quaternion_normalize(q: Sequence[float]) -> Quaternion:
@@ -199,13 +227,16 @@ def quaternion_normalize(q: Sequence[float]) -> Quaternion:
     w, x, y, z = q
     norm = math.sqrt(w * w + x * x + y * y + z * z)
     if norm == 0.0 or not math.isfinite(norm):
-        raise ValueError(f"cannot normalise quaternion {tuple(q)!r}")
+        raise UnnormalisableQuaternion(w, x, y, z)
     for component in (w, x, y, z):
         if component != 0.0:
             if component < 0.0:
                 norm = -norm
             break
     return (w / norm, x / norm, y / norm, z / norm)
+
+
+quaternion_normalize_compiled = njit(f"{_Q}({_Q})", **_COMPILED)(quaternion_normalize)
 
 
 def quaternion_from_rotation_vector(v: Sequence[float]) -> Quaternion:
@@ -216,6 +247,9 @@ def quaternion_from_rotation_vector(v: Sequence[float]) -> Quaternion:
         return (1.0, 0.5 * vx, 0.5 * vy, 0.5 * vz)
     s = math.sin(0.5 * angle) / angle
     return (math.cos(0.5 * angle), vx * s, vy * s, vz * s)
+
+
+quaternion_from_rotation_vector_compiled = njit(f"{_Q}({_V})", **_COMPILED)(quaternion_from_rotation_vector)
 
 
 def quaternion_rotate(q: Sequence[float], v: Sequence[float]) -> Vector3:
@@ -231,6 +265,9 @@ def quaternion_rotate(q: Sequence[float], v: Sequence[float]) -> Vector3:
         vy + w * ty + (z * tx - x * tz),
         vz + w * tz + (x * ty - y * tx),
     )
+
+
+quaternion_rotate_compiled = njit(f"{_V}({_Q}, {_V})", **_COMPILED)(quaternion_rotate)
 
 
 def quaternion_to_rotation_matrix(q: Sequence[float]) -> np.ndarray:
@@ -271,63 +308,6 @@ def quaternion_from_rotation_entries(
     return ((r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s)
 
 
-# --------------------------------------------------------------------------- ENU/NED, FLU/FRD
-Array = NDArray[np.float64]
-
-
-def _swap(v: Sequence[float] | Array, mapping: Callable[[Any, Any, Any, bool], Vector3 | Array]) -> Vector3 | Array:
-    if isinstance(v, np.ndarray):
-        return mapping(v[..., 0], v[..., 1], v[..., 2], True)
-    x, y, z = v
-    return mapping(float(x), float(y), float(z), False)
-
-
-def _enu_ned(x: Any, y: Any, z: Any, stack: bool) -> Vector3 | Array:
-    return np.stack([y, x, -z], axis=-1) if stack else (y, x, -z)
-
-
-def _flu_frd(x: Any, y: Any, z: Any, stack: bool) -> Vector3 | Array:
-    return np.stack([x, -y, -z], axis=-1) if stack else (x, -y, -z)
-
-
-@overload
-def enu_to_ned(v: Array) -> Array: ...
-@overload
-def enu_to_ned(v: Sequence[float]) -> Vector3: ...
-def enu_to_ned(v: Sequence[float] | Array) -> Vector3 | Array:
-    """Inertial vector ENU -> NED: (east, north, up) -> (north, east, down), its own inverse.
-
-    A 3-sequence gives a tuple of floats; an array of shape (..., 3) gives an array."""
-    return _swap(v, _enu_ned)
-
-
-@overload
-def ned_to_enu(v: Array) -> Array: ...
-@overload
-def ned_to_enu(v: Sequence[float]) -> Vector3: ...
-def ned_to_enu(v: Sequence[float] | Array) -> Vector3 | Array:
-    """Inertial vector NED -> ENU (the same involution as ``enu_to_ned``)."""
-    return _swap(v, _enu_ned)
-
-
-@overload
-def flu_to_frd(v: Array) -> Array: ...
-@overload
-def flu_to_frd(v: Sequence[float]) -> Vector3: ...
-def flu_to_frd(v: Sequence[float] | Array) -> Vector3 | Array:
-    """Body vector FLU -> FRD: (forward, left, up) -> (forward, right, down). An involution."""
-    return _swap(v, _flu_frd)
-
-
-@overload
-def frd_to_flu(v: Array) -> Array: ...
-@overload
-def frd_to_flu(v: Sequence[float]) -> Vector3: ...
-def frd_to_flu(v: Sequence[float] | Array) -> Vector3 | Array:
-    """Body vector FRD -> FLU (the same involution as ``flu_to_frd``)."""
-    return _swap(v, _flu_frd)
-
-
 # --------------------------------------------------------------------------- attitude ENU/FLU <-> NED/FRD
 def attitude_enu_flu_to_ned_frd_quaternion(roll: float, pitch: float, yaw: float) -> Quaternion:
     """The quaternion MAVLink carries (FRD body -> NED) for an ENU/FLU ZYX attitude.
@@ -337,6 +317,11 @@ def attitude_enu_flu_to_ned_frd_quaternion(roll: float, pitch: float, yaw: float
     """
     q_ib = euler_to_quaternion(roll, pitch, yaw)
     return quaternion_normalize(quaternion_multiply(quaternion_multiply(_Q_NED_FROM_ENU, q_ib), _Q_FLU_FROM_FRD))
+
+
+attitude_enu_flu_to_ned_frd_quaternion_compiled = njit(f"{_Q}{_ANGLES}", **_COMPILED)(
+    attitude_enu_flu_to_ned_frd_quaternion
+)
 
 
 def ned_frd_to_enu_flu_quaternion(q_ned_frd: Sequence[float]) -> Quaternion:
@@ -349,10 +334,16 @@ def ned_frd_to_enu_flu_quaternion(q_ned_frd: Sequence[float]) -> Quaternion:
     return quaternion_normalize(q_ib)
 
 
+ned_frd_to_enu_flu_quaternion_compiled = njit(f"{_Q}({_Q})", **_COMPILED)(ned_frd_to_enu_flu_quaternion)
+
+
 def enu_flu_to_ned_frd_quaternion(q_enu_flu: Sequence[float]) -> Quaternion:
     """FLU->ENU quaternion -> the FRD->NED quaternion (MAVLink) of the same attitude."""
     q = quaternion_multiply(quaternion_multiply(_Q_NED_FROM_ENU, quaternion_normalize(q_enu_flu)), _Q_FLU_FROM_FRD)
     return quaternion_normalize(q)
+
+
+enu_flu_to_ned_frd_quaternion_compiled = njit(f"{_Q}({_Q})", **_COMPILED)(enu_flu_to_ned_frd_quaternion)
 
 
 def ned_frd_quaternion_to_enu_flu_euler(q_ned_frd: Sequence[float]) -> Vector3:
@@ -389,11 +380,20 @@ def yaw_rate_enu_to_ned(rate: float) -> float:
     return -rate
 
 
+yaw_rate_enu_to_ned_compiled = njit("float64(float64)", **_COMPILED)(yaw_rate_enu_to_ned)
+
+
 def body_rates_flu_to_frd(p: float, q: float, r: float) -> Vector3:
     """Body angular rates FLU -> FRD (an axial vector maps like any vector under a rotation)."""
     return (p, -q, -r)
 
 
+body_rates_flu_to_frd_compiled = njit(f"{_V}{_ANGLES}", **_COMPILED)(body_rates_flu_to_frd)
+
+
 def body_rates_frd_to_flu(p: float, q: float, r: float) -> Vector3:
     """Body angular rates FRD -> FLU."""
     return (p, -q, -r)
+
+
+body_rates_frd_to_flu_compiled = njit(f"{_V}{_ANGLES}", **_COMPILED)(body_rates_frd_to_flu)
