@@ -15,8 +15,10 @@ functions through the ``*_compiled`` names. The model-level functions that follo
 and a float or a numpy array (element-wise) and return the kind they were given.
 
 A normalised *collective* thrust c (MAVLink SET_ATTITUDE_TARGET.thrust) means "every motor
-commanded to u = c". ``collective_from_normalized`` and ``normalized_from_collective`` are the only
-place that meaning is defined; the mock vehicle and the offboard client both use them.
+commanded to u = c". ``collective_of_command`` and ``command_of_collective`` (on a PackedThrust and
+the rotor count; compiled for kernels) are the only place that meaning is defined; the mock
+vehicle and the offboard client use them, through ``collective_from_normalized`` and
+``normalized_from_collective`` (on a vehicle's parameters) or the setpoints' float functions.
 """
 
 from __future__ import annotations
@@ -116,6 +118,25 @@ def command_of_thrust(model: PackedThrust, force: float) -> float:
     return command_of_speed(model.omega_low, model.omega_max, omega)
 
 
+def collective_of_command(model: PackedThrust, rotors: int, c: float) -> float:
+    """Collective thrust [N] of ``rotors`` rotors all commanded to u = c (clipped to [0, 1])."""
+    return thrust_of_command(model, c) * rotors
+
+
+def command_of_collective(model: PackedThrust, rotors: int, thrust: float) -> float:
+    """The command c in [0, 1] that gives ``rotors`` rotors the collective ``thrust`` [N] shared
+    equally (clipped)."""
+    return command_of_thrust(model, thrust / rotors)
+
+
+# For numba kernels (a kernel builds a PackedThrust of its floats); they call the formulas'
+# kernels above (offboard.model.jit), so they are called, not inlined.
+thrust_of_command_compiled = njit(cache=True)(thrust_of_command)
+command_of_thrust_compiled = njit(cache=True)(command_of_thrust)
+collective_of_command_compiled = njit(cache=True)(collective_of_command)
+command_of_collective_compiled = njit(cache=True)(command_of_collective)
+
+
 # A float or an array of them; each function returns the kind it was given.
 Value = TypeVar("Value", float, NDArray[np.float64])
 
@@ -174,9 +195,9 @@ def rotor_thrust_limits(model: ThrustModel) -> tuple[float, float]:
 
 def collective_from_normalized(params: VehicleParams, c: float) -> float:
     """Collective thrust [N] when every motor is commanded to u = c (clipped to [0, 1])."""
-    return thrust_of_command(pack(params.thrust), float(c)) * len(params.rotors)
+    return collective_of_command(pack(params.thrust), len(params.rotors), float(c))
 
 
 def normalized_from_collective(params: VehicleParams, thrust_N: float) -> float:
     """The normalised collective c in [0, 1] that gives ``thrust_N`` [N] with all motors equal."""
-    return command_of_thrust(pack(params.thrust), float(thrust_N) / len(params.rotors))
+    return command_of_collective(pack(params.thrust), len(params.rotors), float(thrust_N))
