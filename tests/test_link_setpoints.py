@@ -12,8 +12,11 @@ from offboard.errors import InputError
 from offboard.link.setpoints import (
     TYPE_MASK_ATTITUDE,
     TYPE_MASK_RATES,
+    AttitudeLoop,
     NonFiniteCommand,
     SetpointEncoder,
+    attitude_setpoint,
+    rates_setpoint,
 )
 from offboard.model.params import load_params
 from offboard.model.thrust import collective_from_normalized
@@ -194,3 +197,39 @@ def test_without_the_vehicles_gains_the_attitude_target_is_sent_as_it_is():
     command.attitude_rates = (1.0, 1.0, 1.0)
     msg = _wire(encoder.encode(MAV, command, 9))
     assert tuple(msg.q) == pytest.approx((1.0, 0.0, 0.0, 0.0), abs=1e-6) and msg.body_yaw_rate == 0.0
+
+
+@pytest.mark.parametrize("preset", ["x500", "px4_sih"])
+def test_the_setpoints_arithmetic_compiled_is_what_python_runs_bit_for_bit(preset):
+    """attitude_setpoint and rates_setpoint are their float functions; numba's compilation of
+    those (for a compiled loop) gives the very same bits, led or not, with or without rates."""
+    import random
+
+    from offboard.link.setpoints import (
+        attitude_setpoint_values,
+        attitude_setpoint_values_compiled,
+        rates_setpoint_values,
+        rates_setpoint_values_compiled,
+    )
+    from offboard.model.thrust import pack
+
+    params = load_params(preset)
+    model = (*pack(params.thrust), len(params.rotors))
+    loop = AttitudeLoop(6.5, 6.0, 2.8)
+    rng = random.Random(3)
+    for i in range(200):
+        attitude = tuple(rng.uniform(-1.05, 1.05) for _ in range(3))
+        rates = tuple(rng.uniform(-3.0, 3.0) for _ in range(3)) if i % 4 else (math.nan,) * 3
+        thrust = rng.uniform(-1.0, 3.0 * params.hover_thrust)
+        lead = i % 3 != 0
+        args = (*attitude, *rates, thrust, lead, loop.roll_p, loop.pitch_p, loop.yaw_p, *model)
+        plain = attitude_setpoint_values(*args)
+        assert repr(attitude_setpoint_values_compiled(*args)) == repr(plain)
+        command = Command(thrust=thrust, attitude=attitude, attitude_rates=rates, body_rates=rates)
+        q, heading_rate, normalised = attitude_setpoint(command, params, loop if lead else None)
+        assert repr((*q, heading_rate, normalised)) == repr(plain)
+        if i % 4:
+            plain = rates_setpoint_values(*rates, thrust, *model)
+            assert repr(rates_setpoint_values_compiled(*rates, thrust, *model)) == repr(plain)
+            body_rates, normalised = rates_setpoint(command, params)
+            assert repr((*body_rates, normalised)) == repr(plain)

@@ -16,8 +16,10 @@
   SET_ACTUATOR_CONTROL_TARGET group 0, controls[i] = u_i (unused entries 0); the semantics the
   mock vehicle documents in offboard/vehicle/.
 
-Normalised thrust always comes from ``offboard.model.thrust.normalized_from_collective``
-(the vehicle's thrust model and motor limits), never from a hand-tuned hover constant.
+Normalised thrust always comes from ``offboard.model.thrust.command_of_collective`` (the
+vehicle's thrust model and motor limits), never from a hand-tuned hover constant. The attitude
+and rates arithmetic is a function of floats (``attitude_setpoint_values``,
+``rates_setpoint_values``) that numba compiles as it is (``*_compiled``), for a compiled loop.
 """
 
 from __future__ import annotations
@@ -28,14 +30,28 @@ from typing import TYPE_CHECKING
 
 from offboard.errors import InputError
 from offboard.model import frames
+from offboard.model.frames import (
+    attitude_enu_flu_to_ned_frd_quaternion,
+    body_rates_flu_to_frd,
+    body_rates_to_euler_rates,
+    enu_flu_to_ned_frd_quaternion,
+    euler_to_quaternion,
+    quaternion_conjugate,
+    quaternion_from_rotation_vector,
+    quaternion_multiply,
+    quaternion_rotate,
+    yaw_rate_enu_to_ned,
+)
+from offboard.model.jit import njit
 from offboard.model.params import VehicleParams
-from offboard.model.thrust import normalized_from_collective
+from offboard.model.thrust import PackedThrust, command_of_collective, pack
 from offboard.setpoint_modes import LINK_SETPOINTS
 
 if TYPE_CHECKING:
     from offboard.mixers import Mixer
 
 SETPOINT_MODES = LINK_SETPOINTS
+NAN = math.nan
 
 TYPE_MASK_ATTITUDE = 3  # ignore body roll and pitch rates; body_yaw_rate is the heading-rate feed-forward
 TYPE_MASK_RATES = 128  # ignore the attitude quaternion
@@ -94,7 +110,27 @@ def attitude_loop_problem(values) -> str:
 def led_attitude(attitude, target_rates, heading_rate: float, loop: AttitudeLoop):
     """The FLU->ENU quaternion to send for the attitude target ``attitude`` (roll, pitch, yaw)
     whose own body rates are ``target_rates`` (FLU [rad/s]), ``heading_rate`` [rad/s, ENU]
-    being sent as the loop's feed-forward.
+    being sent as the loop's feed-forward (:func:`led_attitude_values`)."""
+    roll, pitch, yaw = attitude
+    p, q, r = target_rates
+    return led_attitude_values(roll, pitch, yaw, p, q, r, heading_rate, loop.roll_p, loop.pitch_p, loop.yaw_p)
+
+
+def led_attitude_values(
+    roll: float,
+    pitch: float,
+    yaw: float,
+    p: float,
+    q: float,
+    r: float,
+    heading_rate: float,
+    roll_p: float,
+    pitch_p: float,
+    yaw_p: float,
+) -> tuple[float, float, float, float]:
+    """:func:`led_attitude` on floats: the FLU->ENU quaternion (w, x, y, z) of the attitude
+    target (roll, pitch, yaw) led by its body rates (p, q, r) over the gains of the vehicle's
+    attitude P loop (roll_p, pitch_p, yaw_p [1/s]).
 
     The vehicle's P loop answers an attitude error ``delta`` (a small rotation vector, body
     axes) with ``K delta``: on the target itself it would command no rate and lag it by 1/K.
@@ -102,15 +138,84 @@ def led_attitude(attitude, target_rates, heading_rate: float, loop: AttitudeLoop
     minus the feed-forward's share ``R^T e_up heading_rate``), and the loop commands ``K e +
     target_rates``: it tracks the moving target with its own fresh attitude, at its own rate.
     """
-    q = frames.euler_to_quaternion(*attitude)
-    up_x, up_y, up_z = frames.quaternion_rotate(frames.quaternion_conjugate(q), (0.0, 0.0, 1.0))
-    p, q_rate, r = target_rates
+    target = euler_to_quaternion(roll, pitch, yaw)
+    up_x, up_y, up_z = quaternion_rotate(quaternion_conjugate(target), (0.0, 0.0, 1.0))
     delta = (
-        (p - up_x * heading_rate) / loop.roll_p,
-        (q_rate - up_y * heading_rate) / loop.pitch_p,
-        (r - up_z * heading_rate) / loop.yaw_p,
+        (p - up_x * heading_rate) / roll_p,
+        (q - up_y * heading_rate) / pitch_p,
+        (r - up_z * heading_rate) / yaw_p,
     )
-    return frames.quaternion_multiply(q, frames.quaternion_from_rotation_vector(delta))
+    return quaternion_multiply(target, quaternion_from_rotation_vector(delta))
+
+
+def attitude_setpoint_values(
+    roll: float,
+    pitch: float,
+    yaw: float,
+    rate_p: float,
+    rate_q: float,
+    rate_r: float,
+    thrust: float,
+    lead: bool,
+    roll_p: float,
+    pitch_p: float,
+    yaw_p: float,
+    kind: float,
+    thrust_coefficient: float,
+    omega_low: float,
+    omega_max: float,
+    thrust_max: float,
+    rotors: int,
+) -> tuple[float, float, float, float, float, float]:
+    """(qw, qx, qy, qz NED->FRD, NED heading rate [rad/s], normalised thrust) of SET_ATTITUDE_TARGET
+    type_mask 3, on floats: the attitude target (roll, pitch, yaw; ENU/FLU [rad]) with its own
+    body rates (FLU [rad/s], NaN where unknown) and the collective ``thrust`` [N]; led
+    (:func:`led_attitude_values`) when ``lead`` (the vehicle's attitude gains roll_p, pitch_p,
+    yaw_p are known) and the rates are finite. The thrust model is the floats of a
+    ``PackedThrust`` and the rotor count."""
+    if lead and math.isfinite(rate_p) and math.isfinite(rate_q) and math.isfinite(rate_r):
+        heading_rate = body_rates_to_euler_rates(roll, pitch, rate_p, rate_q, rate_r)[2]
+        led = led_attitude_values(roll, pitch, yaw, rate_p, rate_q, rate_r, heading_rate, roll_p, pitch_p, yaw_p)
+        qw, qx, qy, qz = enu_flu_to_ned_frd_quaternion(led)
+    else:
+        qw, qx, qy, qz = attitude_enu_flu_to_ned_frd_quaternion(roll, pitch, yaw)
+        heading_rate = 0.0
+    model = PackedThrust(kind, thrust_coefficient, omega_low, omega_max, thrust_max)
+    return (qw, qx, qy, qz, yaw_rate_enu_to_ned(heading_rate), command_of_collective(model, rotors, thrust))
+
+
+def rates_setpoint_values(
+    p: float,
+    q: float,
+    r: float,
+    thrust: float,
+    kind: float,
+    thrust_coefficient: float,
+    omega_low: float,
+    omega_max: float,
+    thrust_max: float,
+    rotors: int,
+) -> tuple[float, float, float, float]:
+    """(p, q, r FRD [rad/s], normalised thrust) of SET_ATTITUDE_TARGET type_mask 128, on floats:
+    the body-rate target (FLU [rad/s]) and the collective ``thrust`` [N] with the thrust model
+    as for :func:`attitude_setpoint_values`."""
+    p_frd, q_frd, r_frd = body_rates_flu_to_frd(p, q, r)
+    model = PackedThrust(kind, thrust_coefficient, omega_low, omega_max, thrust_max)
+    return (p_frd, q_frd, r_frd, command_of_collective(model, rotors, thrust))
+
+
+# For numba kernels (a compiled simulation of the link): the same functions, calling the frame
+# and thrust helpers' kernels (offboard.model.jit).
+_COMPILED = {"cache": True, "error_model": "numpy"}
+led_attitude_values_compiled = njit(**_COMPILED)(led_attitude_values)
+attitude_setpoint_values_compiled = njit(**_COMPILED)(attitude_setpoint_values)
+rates_setpoint_values_compiled = njit(**_COMPILED)(rates_setpoint_values)
+
+
+def _loop_gains(loop: AttitudeLoop | None) -> tuple[bool, float, float, float]:
+    if loop is None:
+        return (False, NAN, NAN, NAN)
+    return (True, float(loop.roll_p), float(loop.pitch_p), float(loop.yaw_p))
 
 
 def attitude_setpoint(
@@ -118,31 +223,27 @@ def attitude_setpoint(
 ) -> tuple[tuple[float, float, float, float], float, float]:
     """(quaternion w, x, y, z NED->FRD, NED heading rate [rad/s], normalised thrust) for
     SET_ATTITUDE_TARGET type_mask 3; led through ``loop`` when it is known and the Command has
-    the target's rates (``attitude_rates``)."""
+    the target's rates (``attitude_rates``): :func:`attitude_setpoint_values`."""
     _check_finite("attitude", command.attitude)
     _check_finite("thrust", (command.thrust,))
-    rates = command.attitude_rates
-    if loop is None or not all(math.isfinite(v) for v in rates):
-        q = frames.attitude_enu_flu_to_ned_frd_quaternion(*command.attitude)
-        heading_rate = 0.0
-    else:
-        roll, pitch, _ = command.attitude
-        heading_rate = frames.body_rates_to_euler_rates(roll, pitch, *rates)[2]
-        q = frames.enu_flu_to_ned_frd_quaternion(led_attitude(command.attitude, rates, heading_rate, loop))
-    w, x, y, z = q
-    return (
-        (float(w), float(x), float(y), float(z)),
-        float(frames.yaw_rate_enu_to_ned(heading_rate)),
-        float(normalized_from_collective(params, command.thrust)),
+    roll, pitch, yaw = (float(v) for v in command.attitude)
+    p, q, r = (float(v) for v in command.attitude_rates)
+    qw, qx, qy, qz, heading_rate, thrust = attitude_setpoint_values(
+        roll, pitch, yaw, p, q, r, float(command.thrust), *_loop_gains(loop), *pack(params.thrust), len(params.rotors)
     )
+    return (qw, qx, qy, qz), heading_rate, thrust
 
 
 def rates_setpoint(command, params: VehicleParams) -> tuple[tuple[float, float, float], float]:
-    """(body rates FRD [rad/s], normalised thrust) for SET_ATTITUDE_TARGET type_mask 128."""
+    """(body rates FRD [rad/s], normalised thrust) for SET_ATTITUDE_TARGET type_mask 128:
+    :func:`rates_setpoint_values`."""
     _check_finite("body rates", command.body_rates)
     _check_finite("thrust", (command.thrust,))
-    p, q, r = frames.body_rates_flu_to_frd(*command.body_rates)
-    return (float(p), float(q), float(r)), float(normalized_from_collective(params, command.thrust))
+    p, q, r = (float(v) for v in command.body_rates)
+    p_frd, q_frd, r_frd, thrust = rates_setpoint_values(
+        p, q, r, float(command.thrust), *pack(params.thrust), len(params.rotors)
+    )
+    return (p_frd, q_frd, r_frd), thrust
 
 
 class SetpointEncoder:
