@@ -103,3 +103,38 @@ def test_the_position_modes_reference_reaches_the_mock_as_it_was_sent():
     assert decoded.position == pytest.approx(reference.position)
     assert decoded.velocity == pytest.approx(reference.velocity)
     assert (decoded.yaw, decoded.yaw_rate) == pytest.approx((0.3, 0.4))
+
+
+@pytest.mark.parametrize("mask", [0, 1, 3, 4, 7, 128])
+def test_the_decodings_arithmetic_compiled_is_what_python_runs_bit_for_bit(mask):
+    """attitude_or_rates_setpoint converts through its float functions; numba's compilation of
+    those (for a compiled loop) gives the very same bits."""
+    import random
+
+    from offboard.model.frames import euler_to_quaternion
+    from offboard.model.thrust import pack
+    from offboard.vehicle.setpoint_decoding import (
+        attitude_target_values,
+        attitude_target_values_compiled,
+        rates_target_values,
+        rates_target_values_compiled,
+    )
+
+    rng = random.Random(mask)
+    for preset in ("x500", "px4_sih"):
+        params = load_params(preset)
+        model = (*pack(params.thrust), len(params.rotors))
+        for _ in range(100):
+            q = tuple(v * rng.uniform(0.9, 1.1) for v in euler_to_quaternion(*(rng.uniform(-1, 1) for _ in range(3))))
+            rates = tuple(rng.uniform(-3.0, 3.0) for _ in range(3))
+            thrust = rng.uniform(0.0, 1.0)
+            message = MAV.set_attitude_target_encode(0, 1, 1, mask, list(q), *rates, thrust)
+            setpoint = attitude_or_rates_setpoint(message, params)
+            if mask & 128:
+                plain = rates_target_values(*rates, thrust, *model)
+                assert repr(rates_target_values_compiled(*rates, thrust, *model)) == repr(plain)
+                assert repr((*setpoint.body_rates, setpoint.thrust)) == repr(plain)
+            else:
+                plain = attitude_target_values(*q, *rates, mask, thrust, *model)
+                assert repr(attitude_target_values_compiled(*q, *rates, mask, thrust, *model)) == repr(plain)
+                assert repr((*setpoint.quaternion, setpoint.thrust, setpoint.body_rates[2])) == repr(plain)

@@ -15,7 +15,9 @@ of life):
 * SET_ATTITUDE_TARGET: type_mask 7 = attitude + thrust (q = w, x, y, z, FRD -> NED);
   128 = body rates (FRD) + thrust; an attitude with the yaw-rate bit clear uses the body yaw
   rate as feed-forward. thrust in [0, 1] is a normalised collective
-  (``offboard.model.thrust.collective_from_normalized``).
+  (``offboard.model.thrust.collective_of_command``). The arithmetic of a validated message is a
+  function of floats (``attitude_target_values``, ``rates_target_values``) that numba compiles
+  as it is (``*_compiled``), for a compiled loop.
 * SET_ACTUATOR_CONTROL_TARGET (the mock's own semantics; PX4 >= 1.14 ignores this message):
   **group_mlx 0, controls[0..n-1] = normalised motor commands u in [0, 1], one per rotor in
   ``VehicleParams.rotors`` order** (x500, px4_sih, crazyflie: PX4's quad-x order, front right,
@@ -34,9 +36,11 @@ from typing import NamedTuple
 from pymavlink.dialects.v20 import common as mavlink
 
 from offboard.model import frames
+from offboard.model.frames import body_rates_frd_to_flu, ned_frd_to_enu_flu_quaternion
+from offboard.model.jit import njit
 from offboard.model.params import VehicleParams
 from offboard.model.state import State
-from offboard.model.thrust import collective_from_normalized
+from offboard.model.thrust import PackedThrust, collective_of_command, pack
 from offboard.vehicle.control import heading_frame_to_enu
 from offboard.vehicle.setpoints import (
     NAN,
@@ -133,32 +137,98 @@ def position_setpoint(message, state: State) -> PositionSetpoint:
 
 def attitude_or_rates_setpoint(message, params: VehicleParams) -> AttitudeSetpoint | RatesSetpoint:
     """SET_ATTITUDE_TARGET -> AttitudeSetpoint (type_mask 7) or RatesSetpoint (128), thrust
-    as a collective [N] from the vehicle's thrust model."""
+    as a collective [N] from the vehicle's thrust model; validated here, converted by
+    :func:`attitude_target_values` and :func:`rates_target_values`."""
     mask = message.type_mask
     if mask & 64:
         raise InvalidSetpoint("thrust ignored: the mock needs a thrust")
     thrust = message.thrust
     if not _finite(thrust) or not 0.0 <= thrust <= 1.0:
         raise InvalidSetpoint(f"thrust {thrust!r} outside [0, 1]")
-    collective = collective_from_normalized(params, thrust)
     rates = (message.body_roll_rate, message.body_pitch_rate, message.body_yaw_rate)
     for i in range(3):
         if not mask & (1 << i) and (not _finite(rates[i]) or abs(rates[i]) > RATE_LIMIT):
             raise InvalidSetpoint("body rate not finite or above 50 rad/s")
+    model = (*pack(params.thrust), len(params.rotors))
+    p, q, r = (float(v) for v in rates)
     if not mask & 128:
-        q = tuple(message.q)
-        if not _finite(*q):
+        quaternion = tuple(message.q)
+        if not _finite(*quaternion):
             raise InvalidSetpoint("quaternion not finite")
-        if not frames.is_unit_quaternion(q):
-            raise InvalidSetpoint(f"quaternion norm {math.sqrt(sum(v * v for v in q)):.3f} is not ~1")
-        q_enu = frames.ned_frd_to_enu_flu_quaternion(q)
-        feed_forward = frames.body_rates_frd_to_flu(*(0.0 if mask & (1 << i) else rates[i] for i in range(3)))
-        yaw_ff = feed_forward[2] if not mask & 4 else NAN
-        return AttitudeSetpoint(q_enu, collective, (NAN, NAN, yaw_ff))
+        if not frames.is_unit_quaternion(quaternion):
+            raise InvalidSetpoint(f"quaternion norm {math.sqrt(sum(v * v for v in quaternion)):.3f} is not ~1")
+        qw, qx, qy, qz = (float(v) for v in quaternion)
+        ew, ex, ey, ez, collective, yaw_ff = attitude_target_values(
+            qw, qx, qy, qz, p, q, r, mask, float(thrust), *model
+        )
+        return AttitudeSetpoint((ew, ex, ey, ez), collective, (NAN, NAN, yaw_ff))
     if mask & 7:
         raise InvalidSetpoint("attitude ignored and some body rates ignored")
-    roll_rate, pitch_rate, yaw_rate = frames.body_rates_frd_to_flu(*rates)
-    return RatesSetpoint((float(roll_rate), float(pitch_rate), float(yaw_rate)), collective)
+    roll_rate, pitch_rate, yaw_rate, collective = rates_target_values(p, q, r, float(thrust), *model)
+    return RatesSetpoint((roll_rate, pitch_rate, yaw_rate), collective)
+
+
+def attitude_target_values(
+    qw: float,
+    qx: float,
+    qy: float,
+    qz: float,
+    body_roll_rate: float,
+    body_pitch_rate: float,
+    body_yaw_rate: float,
+    type_mask: int,
+    thrust: float,
+    kind: float,
+    thrust_coefficient: float,
+    omega_low: float,
+    omega_max: float,
+    thrust_max: float,
+    rotors: int,
+) -> tuple[float, float, float, float, float, float]:
+    """(ew, ex, ey, ez, collective, yaw_feed_forward) of a validated SET_ATTITUDE_TARGET that
+    uses its attitude, on floats: the FLU->ENU quaternion of the FRD->NED ``q``, the collective
+    [N] of the normalised ``thrust`` (the thrust model as the floats of a ``PackedThrust`` and
+    the rotor count), and the body yaw rate as a FLU feed-forward [rad/s], NaN where type_mask
+    ignores it."""
+    ew, ex, ey, ez = ned_frd_to_enu_flu_quaternion((qw, qx, qy, qz))
+    _, _, yaw_rate = body_rates_frd_to_flu(
+        0.0 if type_mask & 1 else body_roll_rate,
+        0.0 if type_mask & 2 else body_pitch_rate,
+        0.0 if type_mask & 4 else body_yaw_rate,
+    )
+    yaw_feed_forward = NAN if type_mask & 4 else yaw_rate
+    collective = collective_of_command(
+        PackedThrust(kind, thrust_coefficient, omega_low, omega_max, thrust_max), rotors, thrust
+    )
+    return (ew, ex, ey, ez, collective, yaw_feed_forward)
+
+
+def rates_target_values(
+    body_roll_rate: float,
+    body_pitch_rate: float,
+    body_yaw_rate: float,
+    thrust: float,
+    kind: float,
+    thrust_coefficient: float,
+    omega_low: float,
+    omega_max: float,
+    thrust_max: float,
+    rotors: int,
+) -> tuple[float, float, float, float]:
+    """(p, q, r FLU [rad/s], collective [N]) of a validated SET_ATTITUDE_TARGET type_mask 128
+    (body rates FRD), on floats, the thrust as for :func:`attitude_target_values`."""
+    p, q, r = body_rates_frd_to_flu(body_roll_rate, body_pitch_rate, body_yaw_rate)
+    collective = collective_of_command(
+        PackedThrust(kind, thrust_coefficient, omega_low, omega_max, thrust_max), rotors, thrust
+    )
+    return (p, q, r, collective)
+
+
+# For numba kernels (a compiled simulation of the link): the same functions, calling the frame
+# and thrust helpers' kernels (offboard.model.jit).
+_COMPILED = {"cache": True, "error_model": "numpy"}
+attitude_target_values_compiled = njit(**_COMPILED)(attitude_target_values)
+rates_target_values_compiled = njit(**_COMPILED)(rates_target_values)
 
 
 def actuator_setpoint(message, rotor_count: int) -> ActuatorSetpoint:
