@@ -226,10 +226,19 @@ def attitude_setpoint(
     the target's rates (``attitude_rates``): :func:`attitude_setpoint_values`."""
     _check_finite("attitude", command.attitude)
     _check_finite("thrust", (command.thrust,))
-    roll, pitch, yaw = (float(v) for v in command.attitude)
-    p, q, r = (float(v) for v in command.attitude_rates)
+    roll, pitch, yaw = command.attitude
+    p, q, r = command.attitude_rates
     qw, qx, qy, qz, heading_rate, thrust = attitude_setpoint_values(
-        roll, pitch, yaw, p, q, r, float(command.thrust), *_loop_gains(loop), *pack(params.thrust), len(params.rotors)
+        float(roll),
+        float(pitch),
+        float(yaw),
+        float(p),
+        float(q),
+        float(r),
+        float(command.thrust),
+        *_loop_gains(loop),
+        *pack(params.thrust),
+        len(params.rotors),
     )
     return (qw, qx, qy, qz), heading_rate, thrust
 
@@ -239,9 +248,9 @@ def rates_setpoint(command, params: VehicleParams) -> tuple[tuple[float, float, 
     :func:`rates_setpoint_values`."""
     _check_finite("body rates", command.body_rates)
     _check_finite("thrust", (command.thrust,))
-    p, q, r = (float(v) for v in command.body_rates)
+    p, q, r = command.body_rates
     p_frd, q_frd, r_frd, thrust = rates_setpoint_values(
-        p, q, r, float(command.thrust), *pack(params.thrust), len(params.rotors)
+        float(p), float(q), float(r), float(command.thrust), *pack(params.thrust), len(params.rotors)
     )
     return (p_frd, q_frd, r_frd), thrust
 
