@@ -12,14 +12,8 @@ import pytest
 
 from offboard.errors import InputError
 from offboard.missions import load_mission
-from offboard.model.estimator import (
-    ESTIMATOR_MEMORY_SIZE,
-    ESTIMATOR_SETTINGS_SIZE,
-    EstimatorModel,
-    EstimatorParams,
-    estimate_step,
-    load_estimator,
-)
+from offboard.model.estimator import EstimatorModel, EstimatorParams, load_estimator
+from offboard.model.estimator_step import ESTIMATOR_MEMORY_SIZE, ESTIMATOR_SETTINGS_SIZE, estimate_step
 from offboard.model.jit import njit
 from offboard.model.params import load_params
 from offboard.model.state import STATE_FIELDS, State
