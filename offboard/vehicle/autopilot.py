@@ -52,6 +52,28 @@ from offboard.vehicle.autopilot_types import (
 )
 from offboard.vehicle.commander import Commander
 from offboard.vehicle.control import heading_frame_to_enu
+from offboard.vehicle.control_step import (
+    AP_ARMED_AT,
+    AP_CANDIDATE_SINCE,
+    AP_DISARM_LAND,
+    AP_DISARM_PREFLIGHT,
+    AP_DIVIDER,
+    AP_HOME_Z,
+    AP_HOVER_THRUST,
+    AP_LANDED,
+    AP_LANDED_SINCE,
+    AP_LAST_THRUST,
+    AP_OFFBOARD_LOSS_TIME,
+    AP_SETPOINT_TIME,
+    AP_THRUST_MAX,
+    AP_THRUST_MIN,
+    AP_TOOK_OFF,
+    AUTOPILOT_SCALARS,
+    HAVE_PUBLISHED,
+    attitude_loop_rates,
+    publish_rates,
+    rate_loop_commands,
+)
 from offboard.vehicle.modes import NavState
 from offboard.vehicle.setpoints import (
     NAN,
@@ -111,6 +133,35 @@ class Autopilot(Commander):
         commands = self._offboard(dt, state) if offboard else self._position_mode(dt, state)
         self.motor_commands = commands
         return commands
+
+    def loop_scalars(self) -> np.ndarray:
+        """What a compiled loop of the offboard attitude and rate modes takes over from this
+        autopilot (``offboard.vehicle.control_step``'s ``AP_*`` layout; with
+        :attr:`attitude_memory`, the rate loop's ``state`` and ``settings`` and the mixer's arrays)."""
+        p = self._p
+        since = self._landed_candidate_since
+        mixer = self.mixer
+        values = {
+            AP_LANDED: float(self.landed),
+            AP_CANDIDATE_SINCE: math.nan if since is None else since,
+            AP_LANDED_SINCE: self.landed_since,
+            AP_TOOK_OFF: float(self.took_off_since_arming),
+            AP_SETPOINT_TIME: self.setpoint_time,
+            AP_LAST_THRUST: self._last_thrust,
+            AP_ARMED_AT: self.armed_at,
+            AP_HOME_Z: self.home[2],
+            AP_HOVER_THRUST: self.params.hover_thrust,
+            AP_OFFBOARD_LOSS_TIME: p["COM_OF_LOSS_T"],
+            AP_DISARM_LAND: p["COM_DISARM_LAND"],
+            AP_DISARM_PREFLIGHT: p["COM_DISARM_PRFLT"],
+            AP_DIVIDER: float(self._position_divider),
+            AP_THRUST_MIN: mixer.thrust_min,
+            AP_THRUST_MAX: mixer.thrust_max,
+        }
+        out = np.zeros(AUTOPILOT_SCALARS)
+        for index, value in values.items():
+            out[index] = value
+        return out
 
     def _manual_targets(self, s: State, dt: float):
         """POSCTL as PX4 flies it: a stick out of the deadzone commands a velocity (heading
@@ -221,14 +272,14 @@ class Autopilot(Commander):
         sp = self.setpoint
         if isinstance(sp, ActuatorSetpoint):
             self.rate_control.reset()
-            self._published_rates = None
+            self.attitude_memory[HAVE_PUBLISHED] = 0.0
             commands = tuple(min(1.0, max(0.0, u)) for u in sp.commands)
             self._last_thrust = float(sum(self.mixer.thrusts_from_commands(np.array(commands))))
             self.target_thrust = self._last_thrust
             return commands
         if isinstance(sp, RatesSetpoint):
             self._last_thrust = sp.thrust
-            self._published_rates = sp.body_rates  # what the rate loop flies first after a switch to attitude
+            publish_rates(self.attitude_memory, *sp.body_rates)  # flown first after a switch to attitude
             return self._rate_loop(dt, s, sp.body_rates, sp.thrust)
         if isinstance(sp, AttitudeSetpoint):
             yaw_rate = sp.body_rates[2] if math.isfinite(sp.body_rates[2]) else 0.0
@@ -273,31 +324,62 @@ class Autopilot(Commander):
         return self._position_output
 
     def _attitude_loop(self, dt, s: State, attitude, thrust: float, yaw_rate_ff: float) -> tuple[float, ...]:
-        """Attitude P at ~125 Hz (its bandwidth is ~6 rad/s), or at once on a new target; the
-        rate loop below runs every control period on the rate setpoint of the period before, as
-        PX4's rate controller runs on each gyro sample before the attitude controller has seen
-        that step's attitude."""
-        self._attitude_phase += 1
-        if (
-            self._attitude_rates is None
-            or self._attitude_phase >= self._position_divider
-            or attitude is not self.target_attitude
-        ):
-            self._attitude_phase = 0
-            q = self._quaternion or frames.euler_to_quaternion(s.roll, s.pitch, s.yaw)
-            self._attitude_rates = self.attitude_control.update(q, attitude, yaw_rate_ff)
+        """Attitude P at ~125 Hz (its bandwidth is ~6 rad/s), or at once on a new target, then the
+        rate loop (``control_step.attitude_loop_rates``)."""
+        control = self.attitude_control.control
+        qw, qx, qy, qz = self._quaternion or frames.euler_to_quaternion(s.roll, s.pitch, s.yaw)
+        dw, dx, dy, dz = attitude
+        kx, ky, kz = control.proportional_gain
+        lx, ly, lz = control.rate_limit
+        rates = attitude_loop_rates(
+            self.attitude_memory,
+            float(self._position_divider),
+            attitude is not self.target_attitude,
+            qw,
+            qx,
+            qy,
+            qz,
+            dw,
+            dx,
+            dy,
+            dz,
+            yaw_rate_ff,
+            kx,
+            ky,
+            kz,
+            control.yaw_weight,
+            lx,
+            ly,
+            lz,
+        )
         self.target_attitude = attitude
-        rates = self._published_rates or self._attitude_rates
-        self._published_rates = self._attitude_rates
         self._last_thrust = thrust
         return self._rate_loop(dt, s, rates, thrust)
 
     def _rate_loop(self, dt, s: State, rates, thrust: float) -> tuple[float, ...]:
         self.target_rates = rates
         self.target_thrust = thrust
-        torque = self.rate_control.update((s.p, s.q, s.r), rates, dt, self.landed)
-        if not (math.isfinite(thrust) and all(map(math.isfinite, torque))):
-            self.rate_control.saturated((math.inf, math.inf, math.inf))
-            return (0.0,) * self.rotor_count  # a diverged loop stops the motors, never raises
-        self.rate_control.allocate(thrust, torque)
-        return tuple(self.mixer.feasible_commands.tolist())
+        loop, mixer = self.rate_control, self.mixer
+        pinv, effectiveness, model, request, commands = mixer.kernel_arrays
+        tp, tq, tr = rates
+        flown = rate_loop_commands(
+            loop.state,
+            loop.settings,
+            pinv,
+            effectiveness,
+            model,
+            mixer.thrust_min,
+            mixer.thrust_max,
+            request,
+            commands,
+            s.p,
+            s.q,
+            s.r,
+            tp,
+            tq,
+            tr,
+            dt,
+            self.landed,
+            thrust,
+        )
+        return tuple(commands.tolist()) if flown else (0.0,) * self.rotor_count

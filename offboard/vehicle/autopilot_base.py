@@ -6,6 +6,8 @@ from __future__ import annotations
 import math
 from collections import deque
 
+import numpy as np
+
 from offboard import mixers
 from offboard.control import px4_cascade
 from offboard.control.px4_cascade import Airframe, RateLoop
@@ -15,6 +17,7 @@ from offboard.model.state import State
 from offboard.model.thrust import collective_from_normalized
 from offboard.vehicle.autopilot_types import ARMING_FORBIDDEN, SENSORS, Event, LandedState, SystemStatus
 from offboard.vehicle.control import AttitudeController, PositionController
+from offboard.vehicle.control_step import ATTITUDE_MEMORY, HAVE_PUBLISHED, HAVE_RATES
 from offboard.vehicle.modes import NavState
 from offboard.vehicle.parameters import Parameters, parameter_specs
 from offboard.vehicle.setpoints import NAN3, Setpoint
@@ -82,9 +85,7 @@ class AutopilotBase:
         self._position_divider = max(1, int(round(control_rate_hz / 125.0)))
         self._position_phase = 0
         self._position_output: tuple | None = None
-        self._attitude_phase = 0
-        self._attitude_rates: tuple[float, float, float] | None = None
-        self._published_rates: tuple[float, float, float] | None = None
+        self.attitude_memory = np.zeros(ATTITUDE_MEMORY)  # offboard.vehicle.control_step's layout
 
         # what the loops asked for (telemetry: ATTITUDE_TARGET, POSITION_TARGET_LOCAL_NED)
         self.target_attitude: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
@@ -167,5 +168,5 @@ class AutopilotBase:
     def _reset_position_control(self) -> None:
         self.position_control.reset()
         self._position_output = None
-        self._attitude_rates = None
-        self._published_rates = None
+        self.attitude_memory[HAVE_RATES] = 0.0
+        self.attitude_memory[HAVE_PUBLISHED] = 0.0

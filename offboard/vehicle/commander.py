@@ -10,17 +10,15 @@ from offboard.model.state import State
 from offboard.vehicle.autopilot_base import AutopilotBase
 from offboard.vehicle.autopilot_types import (
     ACCEPTED,
-    GROUND_CONTACT_HEIGHT,
-    LAND_TRIGGER_TIME,
     NOT_KEPT_AFTER_DISARM,
     OBL_ACTIONS,
     POSITION_LOSS_DELAY,
     POSITION_MODES,
     SENSORS,
-    TAKEOFF_DETECT_HEIGHT,
     Outcome,
     Result,
 )
+from offboard.vehicle.control_step import LANDED, TOOK_OFF, land_detector_step
 from offboard.vehicle.modes import NavState
 from offboard.vehicle.setpoints import PositionSetpoint, Setpoint
 
@@ -187,34 +185,36 @@ class Commander(AutopilotBase):
 
     # ------------------------------------------------------------------ supervision
     def _update_land_detector(self, s: State) -> None:
-        height = s.z - self.home[2]
-        if self.landed:
-            if height > TAKEOFF_DETECT_HEIGHT and self.armed:
-                self.landed = False
-                self._landed_candidate_since = None
-                self.took_off_since_arming = True
-                self.report("takeoff", "Takeoff detected")
-            return
-        speed = math.sqrt(s.vx * s.vx + s.vy * s.vy + s.vz * s.vz)
-        rotation = math.sqrt(s.p * s.p + s.q * s.q + s.r * s.r)
-        hover = self.params.hover_thrust
-        not_climbing = (
-            not self.armed
-            or self._last_thrust < 0.95 * hover
-            or self.nav_state is NavState.LAND
+        since = self._landed_candidate_since
+        descending = (
+            self.nav_state is NavState.LAND
             or (self.nav_state is NavState.RTL and self._rtl_phase == "land")
             or self.terminated
         )
-        if height < GROUND_CONTACT_HEIGHT and speed < 0.5 and rotation < 0.35 and not_climbing:
-            if self._landed_candidate_since is None:
-                self._landed_candidate_since = self.t
-            elif self.t - self._landed_candidate_since >= LAND_TRIGGER_TIME:
-                self.landed = True
-                self.landed_since = self.t
-                self._reset_position_control()
-                self.report("landed", "Landing detected")
-        else:
-            self._landed_candidate_since = None
+        self.landed, since, event = land_detector_step(
+            self.landed,
+            math.nan if since is None else since,
+            self.t,
+            s.z - self.home[2],
+            self.armed,
+            descending,
+            self._last_thrust,
+            self.params.hover_thrust,
+            s.vx,
+            s.vy,
+            s.vz,
+            s.p,
+            s.q,
+            s.r,
+        )
+        self._landed_candidate_since = None if math.isnan(since) else since
+        if event == TOOK_OFF:
+            self.took_off_since_arming = True
+            self.report("takeoff", "Takeoff detected")
+        elif event == LANDED:
+            self.landed_since = self.t
+            self._reset_position_control()
+            self.report("landed", "Landing detected")
 
     def _needs_position(self) -> bool:
         return self.nav_state in POSITION_MODES or (
