@@ -88,7 +88,8 @@ class FlightLog:
     ):
         self.layout = LogLayout(motor_count, lyapunov_keys, extra_columns, error_keys)
         self.meta = dict(meta or {})
-        self.rows: list[tuple[float, ...]] = []
+        self._rows: list[tuple[float, ...]] = []
+        self._block: np.ndarray | None = None  # rows made at once, turned into tuples when asked for
         self._stats: tuple[int, ErrorStats] | None = None
         self.segments: list[str] = []
         self._array: np.ndarray | None = None
@@ -97,6 +98,14 @@ class FlightLog:
     def columns(self) -> tuple[str, ...]:
         return self.layout.columns
 
+    @property
+    def rows(self) -> list[tuple[float, ...]]:
+        """The numeric rows, one tuple per control step (``layout.numeric_columns``)."""
+        if self._block is not None:
+            self._rows.extend(map(tuple, self._block.tolist()))
+            self._block = None
+        return self._rows
+
     def record(self, t, segment, state, reference, command=None, motors=None, extra=None) -> None:
         self.rows.append(self.layout.row(t, state, reference, command, motors, extra))
         self.segments.append(segment)
@@ -104,13 +113,16 @@ class FlightLog:
 
     def extend(self, rows: np.ndarray, segments: Sequence[str]) -> None:
         """Rows made at once (``layout.rows_of_columns``), in order after those recorded."""
-        first = not self.rows
-        self.rows.extend(map(tuple, rows.tolist()))
+        if not self._rows and self._block is None:
+            # a simulation's whole log: kept as the array until something asks for its rows
+            self._block = self._array = np.array(rows, dtype=float)
+        else:
+            self.rows.extend(map(tuple, rows.tolist()))
+            self._array = None
         self.segments.extend(segments)
-        self._array = np.array(rows, dtype=float) if first else None
 
     def __len__(self) -> int:
-        return len(self.rows)
+        return len(self._rows) + (0 if self._block is None else len(self._block))
 
     def array(self) -> np.ndarray:
         """All numeric columns as an (n_rows, n_numeric) float array (``layout.numeric_columns``)."""
@@ -130,11 +142,11 @@ class FlightLog:
 
     def summary(self) -> dict:
         # the statistics are kept for the rows they were taken over (write() and its caller both ask)
-        if self._stats is None or self._stats[0] != len(self.rows):
+        if self._stats is None or self._stats[0] != len(self):
             stats = ErrorStats()
             for segment, row in zip(self.segments, self.rows, strict=True):
                 stats.add(segment, row)
-            self._stats = (len(self.rows), stats)
+            self._stats = (len(self), stats)
         return self._stats[1].summary(self.meta)
 
     def write(self, directory: str | Path) -> Path:
