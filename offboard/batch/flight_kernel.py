@@ -37,6 +37,93 @@ TRACE_COLUMNS = ("t", *STATE_FIELDS, *law_step.RESULT_COLUMNS)
 MOTORS = len(TRACE_COLUMNS)
 
 
+@njit(cache=True, error_model="numpy")
+def law_on_sample(
+    law: Any,
+    clock: Any,
+    max_dt: float,
+    velocity_memory: Any,
+    velocity_settings: Any,
+    t: float,
+    state_t: float,
+    segment: int,
+    takeoff: int,
+    land: int,
+    crawl_top: float,
+    held_still: bool,
+    sx: float,
+    sy: float,
+    sz: float,
+    svx: float,
+    svy: float,
+    svz: float,
+    sroll: float,
+    spitch: float,
+    syaw: float,
+    sp: float,
+    sq: float,
+    sr: float,
+    g: Any,
+) -> tuple[float, float, float, bool]:
+    """The offboard client's step on one sample for a section 4 law (``FlightStep.update``): the
+    velocity filter on the sample of time ``state_t``, the estimator hold of the take-off (below
+    ``crawl_top``; ``held_still`` carries the landing's), the law's StepClock at mission time
+    ``t`` (``clock``: started, last t) and the law's step (``law``: its arrays, in
+    ``cascade_step``'s order) on the reference row ``g``. Returns the filtered velocity and the
+    hold."""
+    vm, vs = velocity_memory, velocity_settings
+    if velocity_offset(vm, vs[0], vs[1], vs[2], vs[3], state_t, sx, sy, sz, svx, svy, svz):
+        svx += vm[OFFSET]
+        svy += vm[OFFSET + 1]
+        svz += vm[OFFSET + 2]
+    if segment != land:
+        held_still = segment == takeoff and sz <= crawl_top
+    dt = 0.0
+    if clock[0] != 0.0 and t > clock[1]:
+        dt = t - clock[1]
+        if not dt < max_dt:
+            dt = max_dt
+    clock[0] = 1.0
+    clock[1] = t
+    memory = law[0]
+    memory[law_step.HELD_STILL] = 1.0 if memory[law_step.ESTIMATED] != 0.0 and held_still else 0.0
+    law_step.cascade_step(  # type: ignore[call-arg]  # mypy counts the unpacked arrays as too many
+        *law,
+        dt,
+        sx,
+        sy,
+        sz,
+        svx,
+        svy,
+        svz,
+        sroll,
+        spitch,
+        syaw,
+        sp,
+        sq,
+        sr,
+        g[0],
+        g[1],
+        g[2],
+        g[3],
+        g[4],
+        g[5],
+        g[6],
+        g[7],
+        g[8],
+        g[9],
+        g[10],
+        g[11],
+        g[12],
+        g[13],
+        g[14],
+        g[15],
+        g[16],
+        g[17],
+    )
+    return svx, svy, svz, held_still
+
+
 @njit(parallel=True, nogil=True, cache=True, error_model="numpy")
 def fly_vehicles(
     memory: Any,
@@ -91,10 +178,27 @@ def fly_vehicles(
     for i in prange(memory.shape[0]):
         si = s[i]
         vm = velocity_memory[i]
-        estimated = memory[i, law_step.ESTIMATED] != 0.0
+        law = (
+            memory[i],
+            gains[i],
+            integrals[i],
+            estimator_state[i],
+            theta[i],
+            covariance[i],
+            prior[i],
+            limits[i],
+            estimator_motors[i],
+            speeds[i],
+            held[i],
+            pinv[i],
+            effectiveness[i],
+            thrust_model[i],
+            request[i],
+            commands[i],
+            result[i],
+        )
+        clock = np.zeros(2)  # the law's StepClock: started, last t
         held_still = False
-        last_t = 0.0
-        clock_started = False
         outcome[i] = FLEW_TIMELINE
         rows[i] = 0
         for k in range(reference.shape[0]):
@@ -105,42 +209,21 @@ def fly_vehicles(
             n = noise[i, k]
             sx, sy, sz, svx, svy, svz = x + n[0], y + n[1], z + n[2], vx + n[3], vy + n[4], vz + n[5]
             sroll, spitch, syaw, sp, sq, sr = roll + n[6], pitch + n[7], yaw + n[8], p + n[9], q + n[10], r + n[11]
-            if velocity_offset(vm, vs[0], vs[1], vs[2], vs[3], t, sx, sy, sz, svx, svy, svz):
-                svx += vm[OFFSET]
-                svy += vm[OFFSET + 1]
-                svz += vm[OFFSET + 2]
             segment = segments[k]
-            if segment != land:
-                held_still = segment == takeoff and sz <= crawl_top
-            # the law's StepClock
-            dt = 0.0
-            if clock_started and t > last_t:
-                dt = t - last_t
-                if not dt < max_dt[i]:
-                    dt = max_dt[i]
-            last_t = t
-            clock_started = True
-            memory[i, law_step.HELD_STILL] = 1.0 if estimated and held_still else 0.0
             g = reference[k]
-            law_step.cascade_step(
-                memory[i],
-                gains[i],
-                integrals[i],
-                estimator_state[i],
-                theta[i],
-                covariance[i],
-                prior[i],
-                limits[i],
-                estimator_motors[i],
-                speeds[i],
-                held[i],
-                pinv[i],
-                effectiveness[i],
-                thrust_model[i],
-                request[i],
-                commands[i],
-                result[i],
-                dt,
+            svx, svy, svz, held_still = law_on_sample(
+                law,
+                clock,
+                max_dt[i],
+                vm,
+                vs,
+                t,
+                t,
+                segment,
+                takeoff,
+                land,
+                crawl_top,
+                held_still,
                 sx,
                 sy,
                 sz,
@@ -153,24 +236,7 @@ def fly_vehicles(
                 sp,
                 sq,
                 sr,
-                g[0],
-                g[1],
-                g[2],
-                g[3],
-                g[4],
-                g[5],
-                g[6],
-                g[7],
-                g[8],
-                g[9],
-                g[10],
-                g[11],
-                g[12],
-                g[13],
-                g[14],
-                g[15],
-                g[16],
-                g[17],
+                g,
             )
             res = result[i]
             if res[law_step.FINITE] == 0.0:

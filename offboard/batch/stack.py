@@ -67,13 +67,18 @@ def control_steps(duration: float, control_dt: float) -> int:
 
 
 def reference_table(timeline, steps: int, control_dt: float) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    """``timeline.at(k control_dt)`` for each control step: the reference as rows of
-    ``ReferencePoint`` fields (18 floats), each row's segment as an index into the names."""
+    """``timeline.at(k control_dt)`` for each control step: :func:`reference_rows` of those times."""
+    return reference_rows(timeline, [k * control_dt for k in range(steps)])
+
+
+def reference_rows(timeline, times) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """``timeline.at(t)`` for each of ``times``: the reference as rows of ``ReferencePoint``
+    fields (18 floats), each row's segment as an index into the names."""
     rows = []
     codes = []
     names: list[str] = []
-    for k in range(steps):
-        segment, point = timeline.at(k * control_dt)
+    for t in times:
+        segment, point = timeline.at(t)
         if segment not in names:
             names.append(segment)
         codes.append(names.index(segment))
@@ -89,7 +94,7 @@ def reference_table(timeline, steps: int, control_dt: float) -> tuple[np.ndarray
                 point.yaw_acceleration,
             )
         )
-    return np.array(rows, dtype=float).reshape(steps, 18), np.array(codes, dtype=np.int64), names
+    return np.array(rows, dtype=float).reshape(len(rows), 18), np.array(codes, dtype=np.int64), names
 
 
 def _stacked(parts: Sequence[np.ndarray]) -> np.ndarray:
@@ -212,9 +217,6 @@ def fly_simulated(law, quad, flight, noise, air, plant, timeline, physics_dt: fl
     request that is not finite as there."""
     from offboard.batch.flight_kernel import LEFT_VOLUME, NOT_FINITE
     from offboard.batch.simulator import runs_of
-    from offboard.control.scheduling import AXES
-    from offboard.log import FlightLog
-    from offboard.log_layout import ESTIMATE_COLUMNS, REFERENCE_COLUMNS
 
     schedule = Schedule.of(timeline, substeps * physics_dt, physics_dt, substeps, crawl_top)
     vehicle = FlownVehicle(law, quad, flight, noise, air, plant.linear_drag)
@@ -224,16 +226,30 @@ def fly_simulated(law, quad, flight, noise, air, plant, timeline, physics_dt: fl
     if run.outcome == NOT_FINITE:
         law.last_command()  # raises as the law's update does
     flight.touchdown.touched = run.touchdown
-    log = FlightLog(motor_count=len(plant.rotors), lyapunov_keys=AXES)
     columns = {name: run.column(name) for name in run.columns}
+    log = log_of_trace(columns, schedule.table, run.segments, law, len(plant.rotors))
     n = len(run.trace)
+    t = float(run.trace[-1, 0]) if n else 0.0
+    return log, t, run.diverged if run.outcome == LEFT_VOLUME else "", compiling
+
+
+def log_of_trace(columns: dict, table: np.ndarray, segments: list[str], law, motor_count: int, extra_columns=()):
+    """The ``FlightLog`` of a compiled loop's trace, as the Python loop records it row by row:
+    ``columns`` by name (the trace's), the reference from ``table`` (:func:`reference_table`'s
+    rows), one row per segment name."""
+    from offboard.control.scheduling import AXES
+    from offboard.log import FlightLog
+    from offboard.log_layout import ESTIMATE_COLUMNS, REFERENCE_COLUMNS
+
+    log = FlightLog(motor_count=motor_count, lyapunov_keys=AXES, extra_columns=extra_columns)
+    n = len(segments)
+    columns = dict(columns)
     for name, index in zip(REFERENCE_COLUMNS, (*range(9), 15, 16), strict=True):  # the table's fields
-        columns[name] = schedule.table[:n, index]
+        columns[name] = table[:n, index]
     if law.estimator is None:
         for name in ESTIMATE_COLUMNS:
             columns.pop(name, None)
     else:
         columns["force_est_z"] = np.zeros(n)
-    log.extend(log.layout.rows_of_columns(columns, n), run.segments)
-    t = float(run.trace[-1, 0]) if n else 0.0
-    return log, t, run.diverged if run.outcome == LEFT_VOLUME else "", compiling
+    log.extend(log.layout.rows_of_columns(columns, n), segments)
+    return log
