@@ -72,12 +72,15 @@ def fly_vehicle(
     estimator=None,
     telemetry_rate_hz: float | None = None,
     sensor_noise=None,
+    compiled: bool | None = None,
 ) -> FlightLog:
     """Fly ``mission`` with setpoint ``mode`` through the mock vehicle's autopilot (see the
-    module docstring); arguments as ``offboard.sim.simulate``."""
+    module docstring); arguments as ``offboard.sim.simulate``. ``compiled`` (default
+    ``offboard.sim.FLY_COMPILED``): fly from arming on through the compiled loop
+    (:mod:`offboard.batch.vehicle_kernel`) where it can, the same flight in a fraction of the time."""
     from offboard.link.setpoints import AttitudeLoop, NonFiniteCommand, SetpointEncoder
     from offboard.model.stepping import check_rates
-    from offboard.sim import finish_run, mission_law
+    from offboard.sim import mission_law
     from offboard.vehicle.autopilot import NavState
     from offboard.vehicle.setpoint_decoding import InvalidSetpoint
     from offboard.vehicle.simulation import SimulatedVehicle
@@ -132,6 +135,72 @@ def fly_vehicle(
     state = vehicle.estimate
     timeline = mission.timeline((state.x, state.y, state.z), start_yaw)
     flight.start(timeline, state.z + mission.land.crawl_height, state.z + mission.land.ground_search)
+    if compiled is None:
+        from offboard.sim import FLY_COMPILED as compiled
+    if compiled:
+        from offboard.batch.vehicle_stack import compiled_vehicle_loop_flies, fly_from_arming
+
+        if compiled_vehicle_loop_flies(mode, law, wind, estimator):
+            started = time.perf_counter()
+            flown = fly_from_arming(
+                vehicle,
+                flight,
+                law,
+                mode,
+                timeline,
+                pending,
+                ticks,
+                sample_every,
+                latency,
+                estimator,
+                noise,
+                encoder.attitude_loop,
+                nominal,
+                plant,
+            )
+            if flown is None:  # an ending only the Python loop flies: the whole flight again there
+                return fly_vehicle(
+                    mission,
+                    mode,
+                    controller,
+                    plant_params,
+                    physics_dt,
+                    control_rate_hz,
+                    wind,
+                    seed,
+                    start_yaw,
+                    progress,
+                    latency,
+                    estimator,
+                    telemetry_rate_hz,
+                    sensor_noise,
+                    compiled=False,
+                )
+            flown_log, t, diverged = flown
+            return _finish(
+                flown_log,
+                mission,
+                law,
+                plant,
+                timeline,
+                flight,
+                t,
+                started,
+                started,
+                diverged,
+                progress,
+                wind,
+                sensor_noise,
+                seed,
+                physics_dt,
+                rate,
+                mode,
+                latency,
+                vehicle.control_rate_hz / sample_every,
+                estimator,
+                "compiled",
+                None,
+            )
     t0 = None
     log: FlightLog | None = None
     diverged = ""
@@ -188,6 +257,58 @@ def fly_vehicle(
     handed_over = None
     if not diverged and not flight.touchdown.touched and autopilot.armed:
         handed_over = _land_with_the_autopilot(vehicle)
+    return _finish(
+        log,
+        mission,
+        law,
+        plant,
+        timeline,
+        flight,
+        t,
+        started,
+        warm,
+        diverged,
+        progress,
+        wind,
+        sensor_noise,
+        seed,
+        physics_dt,
+        rate,
+        mode,
+        latency,
+        vehicle.control_rate_hz / sample_every,
+        estimator,
+        "python",
+        handed_over,
+    )
+
+
+def _finish(
+    log,
+    mission,
+    law,
+    plant,
+    timeline,
+    flight,
+    t,
+    started,
+    warm,
+    diverged,
+    progress,
+    wind,
+    sensor_noise,
+    seed,
+    physics_dt,
+    rate,
+    mode,
+    latency,
+    telemetry_rate_hz,
+    estimator,
+    loop,
+    touched,
+) -> FlightLog:
+    from offboard.sim import finish_run
+
     log = finish_run(
         log,
         mission,
@@ -207,10 +328,10 @@ def fly_vehicle(
         control_rate_hz=rate,
         setpoint=mode,
         latency=latency,
-        telemetry_rate_hz=vehicle.control_rate_hz / sample_every,
+        telemetry_rate_hz=telemetry_rate_hz,
         estimator=None if estimator is None else estimator.describe(),
-        loop="python",
-        touched=handed_over,
+        loop=loop,
+        touched=touched,
     )
     log.meta["seen"] = _seen_summary(log)
     return log
