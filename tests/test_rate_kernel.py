@@ -123,6 +123,7 @@ def test_the_arrays_are_changed_in_place_by_every_setter():
     assert loop.control.state is state and loop.control.settings is settings
 
 
+@pytest.mark.slow  # compiles a numba loop of its own, uncached, each run
 def test_compiled_code_calling_the_kernels_flies_the_loop_the_class_flies():
     from numba import njit
 
@@ -149,6 +150,7 @@ def test_compiled_code_calling_the_kernels_flies_the_loop_the_class_flies():
     assert ours.state.tobytes() == theirs.state.tobytes()
 
 
+@pytest.mark.slow  # a fresh interpreter
 def test_building_a_rate_loop_leaves_no_rate_kernel_to_compile():
     compiled_at_first_use, count = kernels_compiled_at_first_use(
         setup="""

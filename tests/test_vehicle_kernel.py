@@ -76,9 +76,21 @@ TURBULENT = WindSpec(velocity=(2.5, -1.0, 0.0), turbulence="moderate")
     [
         ("backstepping", "attitude", {}),
         ("backstepping", "attitude", {"estimator": "px4_sih", "latency": 0.02, "wind": TURBULENT, "seed": 3}),
-        ("sliding_mode", "rates", {"estimator": "px4_sih", "latency": 0.004, "seed": 1}),
-        ("feedback_linearization", "attitude", {"sensor_noise": SensorNoise(), "wind": (0.0, 3.0, 0.0), "seed": 2}),
-        ("sliding_mode", "attitude", {"latency": 0.3, "wind": Wind(velocity=(4.0, 0.0, 0.0), start=1.0, duration=1.0)}),
+        pytest.param(
+            "sliding_mode", "rates", {"estimator": "px4_sih", "latency": 0.004, "seed": 1}, marks=pytest.mark.slow
+        ),
+        pytest.param(
+            "feedback_linearization",
+            "attitude",
+            {"sensor_noise": SensorNoise(), "wind": (0.0, 3.0, 0.0), "seed": 2},
+            marks=pytest.mark.slow,
+        ),
+        pytest.param(
+            "sliding_mode",
+            "attitude",
+            {"latency": 0.3, "wind": Wind(velocity=(4.0, 0.0, 0.0), start=1.0, duration=1.0)},
+            marks=pytest.mark.slow,
+        ),
     ],
 )
 def test_the_compiled_vehicle_loop_flies_as_the_python_loop(tmp_path, law, mode, options):
@@ -94,6 +106,7 @@ def test_the_compiled_vehicle_loop_flies_as_the_python_loop(tmp_path, law, mode,
     _assert_same_flight(compiled, python)
 
 
+@pytest.mark.slow
 def test_a_perturbed_plant_on_the_sih_airframe_flies_as_the_python_loop(tmp_path):
     mission = _hop(tmp_path, "backstepping", "px4_sih")
     plant = perturbed_params(
