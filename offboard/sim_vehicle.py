@@ -80,7 +80,7 @@ def fly_vehicle(
     (:mod:`offboard.batch.vehicle_kernel`) where it can, the same flight in a fraction of the time."""
     from offboard.link.setpoints import AttitudeLoop, NonFiniteCommand, SetpointEncoder
     from offboard.model.stepping import check_rates
-    from offboard.sim import mission_law
+    from offboard.sim import finish_run, mission_law
     from offboard.vehicle.autopilot import NavState
     from offboard.vehicle.setpoint_decoding import InvalidSetpoint
     from offboard.vehicle.simulation import SimulatedVehicle
@@ -135,6 +135,35 @@ def fly_vehicle(
     state = vehicle.estimate
     timeline = mission.timeline((state.x, state.y, state.z), start_yaw)
     flight.start(timeline, state.z + mission.land.crawl_height, state.z + mission.land.ground_search)
+
+    def finish(log, t, started, warm, diverged, loop: str, touched) -> FlightLog:
+        log = finish_run(
+            log,
+            mission,
+            law,
+            plant,
+            timeline,
+            flight,
+            t,
+            started,
+            warm,
+            diverged,
+            progress,
+            wind,
+            sensor_noise,
+            seed,
+            physics_dt=physics_dt,
+            control_rate_hz=rate,
+            setpoint=mode,
+            latency=latency,
+            telemetry_rate_hz=vehicle.control_rate_hz / sample_every,
+            estimator=None if estimator is None else estimator.describe(),
+            loop=loop,
+            touched=touched,
+        )
+        log.meta["seen"] = _seen_summary(log)
+        return log
+
     if compiled is None:
         from offboard.sim import FLY_COMPILED as compiled
     if compiled:
@@ -177,30 +206,7 @@ def fly_vehicle(
                     compiled=False,
                 )
             flown_log, t, diverged = flown
-            return _finish(
-                flown_log,
-                mission,
-                law,
-                plant,
-                timeline,
-                flight,
-                t,
-                started,
-                started,
-                diverged,
-                progress,
-                wind,
-                sensor_noise,
-                seed,
-                physics_dt,
-                rate,
-                mode,
-                latency,
-                vehicle.control_rate_hz / sample_every,
-                estimator,
-                "compiled",
-                None,
-            )
+            return finish(flown_log, t, started, started, diverged, "compiled", None)
     t0 = None
     log: FlightLog | None = None
     diverged = ""
@@ -257,84 +263,7 @@ def fly_vehicle(
     handed_over = None
     if not diverged and not flight.touchdown.touched and autopilot.armed:
         handed_over = _land_with_the_autopilot(vehicle)
-    return _finish(
-        log,
-        mission,
-        law,
-        plant,
-        timeline,
-        flight,
-        t,
-        started,
-        warm,
-        diverged,
-        progress,
-        wind,
-        sensor_noise,
-        seed,
-        physics_dt,
-        rate,
-        mode,
-        latency,
-        vehicle.control_rate_hz / sample_every,
-        estimator,
-        "python",
-        handed_over,
-    )
-
-
-def _finish(
-    log,
-    mission,
-    law,
-    plant,
-    timeline,
-    flight,
-    t,
-    started,
-    warm,
-    diverged,
-    progress,
-    wind,
-    sensor_noise,
-    seed,
-    physics_dt,
-    rate,
-    mode,
-    latency,
-    telemetry_rate_hz,
-    estimator,
-    loop,
-    touched,
-) -> FlightLog:
-    from offboard.sim import finish_run
-
-    log = finish_run(
-        log,
-        mission,
-        law,
-        plant,
-        timeline,
-        flight,
-        t,
-        started,
-        warm,
-        diverged,
-        progress,
-        wind,
-        sensor_noise,
-        seed,
-        physics_dt=physics_dt,
-        control_rate_hz=rate,
-        setpoint=mode,
-        latency=latency,
-        telemetry_rate_hz=telemetry_rate_hz,
-        estimator=None if estimator is None else estimator.describe(),
-        loop=loop,
-        touched=touched,
-    )
-    log.meta["seen"] = _seen_summary(log)
-    return log
+    return finish(log, t, started, warm, diverged, "python", handed_over)
 
 
 def _land_with_the_autopilot(vehicle) -> str | None:

@@ -51,31 +51,22 @@ def law_on_sample(
     land: int,
     crawl_top: float,
     held_still: bool,
-    sx: float,
-    sy: float,
-    sz: float,
-    svx: float,
-    svy: float,
-    svz: float,
-    sroll: float,
-    spitch: float,
-    syaw: float,
-    sp: float,
-    sq: float,
-    sr: float,
+    seen: Any,
     g: Any,
-) -> tuple[float, float, float, bool]:
+) -> bool:
     """The offboard client's step on one sample for a section 4 law (``FlightStep.update``): the
     velocity filter on the sample of time ``state_t``, the estimator hold of the take-off (below
     ``crawl_top``; ``held_still`` carries the landing's), the law's StepClock at mission time
     ``t`` (``clock``: started, last t) and the law's step (``law``: its arrays, in
-    ``cascade_step``'s order) on the reference row ``g``. Returns the filtered velocity and the
-    hold."""
+    ``cascade_step``'s order) on the reference row ``g``. ``seen``: the state the law sees (x ...
+    r, 12 floats), its velocity filtered in place. Returns the hold."""
     vm, vs = velocity_memory, velocity_settings
+    sx, sy, sz, svx, svy, svz = seen[0], seen[1], seen[2], seen[3], seen[4], seen[5]
     if velocity_offset(vm, vs[0], vs[1], vs[2], vs[3], state_t, sx, sy, sz, svx, svy, svz):
         svx += vm[OFFSET]
         svy += vm[OFFSET + 1]
         svz += vm[OFFSET + 2]
+        seen[3], seen[4], seen[5] = svx, svy, svz
     if segment != land:
         held_still = segment == takeoff and sz <= crawl_top
     dt = 0.0
@@ -96,12 +87,12 @@ def law_on_sample(
         svx,
         svy,
         svz,
-        sroll,
-        spitch,
-        syaw,
-        sp,
-        sq,
-        sr,
+        seen[6],
+        seen[7],
+        seen[8],
+        seen[9],
+        seen[10],
+        seen[11],
         g[0],
         g[1],
         g[2],
@@ -121,7 +112,7 @@ def law_on_sample(
         g[16],
         g[17],
     )
-    return svx, svy, svz, held_still
+    return held_still
 
 
 @njit(parallel=True, nogil=True, cache=True, error_model="numpy")
@@ -198,6 +189,7 @@ def fly_vehicles(
             result[i],
         )
         clock = np.zeros(2)  # the law's StepClock: started, last t
+        seen = np.empty(12)  # the state the law sees
         held_still = False
         outcome[i] = FLEW_TIMELINE
         rows[i] = 0
@@ -207,36 +199,14 @@ def fly_vehicles(
             roll, pitch, yaw = quaternion_to_euler((si[6], si[7], si[8], si[9]))
             p, q, r = si[10], si[11], si[12]
             n = noise[i, k]
-            sx, sy, sz, svx, svy, svz = x + n[0], y + n[1], z + n[2], vx + n[3], vy + n[4], vz + n[5]
-            sroll, spitch, syaw, sp, sq, sr = roll + n[6], pitch + n[7], yaw + n[8], p + n[9], q + n[10], r + n[11]
+            for c in range(6):
+                seen[c] = si[c] + n[c]
+            seen[6], seen[7], seen[8] = roll + n[6], pitch + n[7], yaw + n[8]
+            seen[9], seen[10], seen[11] = p + n[9], q + n[10], r + n[11]
             segment = segments[k]
             g = reference[k]
-            svx, svy, svz, held_still = law_on_sample(
-                law,
-                clock,
-                max_dt[i],
-                vm,
-                vs,
-                t,
-                t,
-                segment,
-                takeoff,
-                land,
-                crawl_top,
-                held_still,
-                sx,
-                sy,
-                sz,
-                svx,
-                svy,
-                svz,
-                sroll,
-                spitch,
-                syaw,
-                sp,
-                sq,
-                sr,
-                g,
+            held_still = law_on_sample(
+                law, clock, max_dt[i], vm, vs, t, t, segment, takeoff, land, crawl_top, held_still, seen, g
             )
             res = result[i]
             if res[law_step.FINITE] == 0.0:
@@ -270,7 +240,7 @@ def fly_vehicles(
             if segment == land:
                 held_still = True
                 if touchdown_step(
-                    touchdown_memory[i], ts[0], ts[1], ts[2], ts[3], ts[4], t, sz, svz, g[2], thrust, False
+                    touchdown_memory[i], ts[0], ts[1], ts[2], ts[3], ts[4], t, seen[2], seen[5], g[2], thrust, False
                 ):
                     outcome[i] = TOUCHED_DOWN
                     break

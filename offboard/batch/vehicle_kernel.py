@@ -41,22 +41,8 @@ from offboard.model.frames import quaternion_to_euler_compiled as quaternion_to_
 from offboard.model.jit import njit
 from offboard.model.kernels import integrate
 from offboard.model.wind import drag_force_compiled as drag_force
+from offboard.vehicle import control_step
 from offboard.vehicle.control_step import (
-    AP_ARMED_AT,
-    AP_CANDIDATE_SINCE,
-    AP_DISARM_LAND,
-    AP_DISARM_PREFLIGHT,
-    AP_DIVIDER,
-    AP_HOME_Z,
-    AP_HOVER_THRUST,
-    AP_LANDED,
-    AP_LANDED_SINCE,
-    AP_LAST_THRUST,
-    AP_OFFBOARD_LOSS_TIME,
-    AP_SETPOINT_TIME,
-    AP_THRUST_MAX,
-    AP_THRUST_MIN,
-    AP_TOOK_OFF,
     HAVE_PUBLISHED,
     HAVE_RATES,
     LANDED,
@@ -136,15 +122,16 @@ def fly_through_autopilot(
     ts = touchdown_settings
     ap = autopilot
     rates_mode = link[LINK_RATES] != 0.0
-    landed = ap[AP_LANDED] != 0.0
-    candidate_since = ap[AP_CANDIDATE_SINCE]
-    landed_since = ap[AP_LANDED_SINCE]
-    took_off = ap[AP_TOOK_OFF] != 0.0
-    setpoint_time = ap[AP_SETPOINT_TIME]
-    last_thrust = ap[AP_LAST_THRUST]
+    landed = ap[control_step.AP_LANDED] != 0.0
+    candidate_since = ap[control_step.AP_CANDIDATE_SINCE]
+    landed_since = ap[control_step.AP_LANDED_SINCE]
+    took_off = ap[control_step.AP_TOOK_OFF] != 0.0
+    setpoint_time = ap[control_step.AP_SETPOINT_TIME]
+    last_thrust = ap[control_step.AP_LAST_THRUST]
     control_dt = substeps * physics_dt
     result = law[-1]
     clock = np.zeros(2)  # the law's StepClock: started, last t
+    seen = np.empty(12)  # the state the law sees
     held_still = False
     current = 0  # the setpoint the autopilot holds (row 0: the one it held at arming)
     flown = -1  # the setpoint whose attitude the attitude loop flew last
@@ -162,13 +149,11 @@ def fly_through_autopilot(
             t = mission_time[j]
             n = sensor_noise[j]
             seen_t = estimate[0]
-            sx, sy, sz = estimate[1] + n[0], estimate[2] + n[1], estimate[3] + n[2]
-            svx, svy, svz = estimate[4] + n[3], estimate[5] + n[4], estimate[6] + n[5]
-            sroll, spitch, syaw = estimate[7] + n[6], estimate[8] + n[7], estimate[9] + n[8]
-            sp, sq, sr = estimate[10] + n[9], estimate[11] + n[10], estimate[12] + n[11]
+            for c in range(12):
+                seen[c] = estimate[c + 1] + n[c]
             segment = segments[j]
             g = reference[j]
-            svx, svy, svz, held_still = law_on_sample(
+            held_still = law_on_sample(
                 law,
                 clock,
                 max_dt,
@@ -181,20 +166,10 @@ def fly_through_autopilot(
                 land,
                 crawl_top,
                 held_still,
-                sx,
-                sy,
-                sz,
-                svx,
-                svy,
-                svz,
-                sroll,
-                spitch,
-                syaw,
-                sp,
-                sq,
-                sr,
+                seen,
                 g,
             )
+            sx, sy, sz, svz = seen[0], seen[1], seen[2], seen[5]
             if result[law_step.FINITE] == 0.0:
                 break  # the law raises in Python
             thrust = result[law_step.THRUST]
@@ -238,11 +213,11 @@ def fly_through_autopilot(
             landed,
             candidate_since,
             tv,
-            z - ap[AP_HOME_Z],
+            z - ap[control_step.AP_HOME_Z],
             True,
             False,
             last_thrust,
-            ap[AP_HOVER_THRUST],
+            ap[control_step.AP_HOVER_THRUST],
             vx,
             vy,
             vz,
@@ -256,11 +231,11 @@ def fly_through_autopilot(
             landed_since = tv
             attitude_memory[HAVE_RATES] = 0.0
             attitude_memory[HAVE_PUBLISHED] = 0.0
-        if not tv - setpoint_time <= ap[AP_OFFBOARD_LOSS_TIME]:
+        if not tv - setpoint_time <= ap[control_step.AP_OFFBOARD_LOSS_TIME]:
             break  # the offboard-loss failsafe
         if landed:
-            limit = ap[AP_DISARM_LAND] if took_off else ap[AP_DISARM_PREFLIGHT]
-            since = landed_since if took_off else ap[AP_ARMED_AT]
+            limit = ap[control_step.AP_DISARM_LAND] if took_off else ap[control_step.AP_DISARM_PREFLIGHT]
+            since = landed_since if took_off else ap[control_step.AP_ARMED_AT]
             if limit > 0.0 and tv - since >= limit:
                 break  # auto-disarm
         sp_row = setpoints[current]
@@ -282,7 +257,7 @@ def fly_through_autopilot(
             c = attitude_gains
             tp, tq, tr = attitude_loop_rates(
                 attitude_memory,
-                ap[AP_DIVIDER],
+                ap[control_step.AP_DIVIDER],
                 current != flown,
                 qw,
                 qx,
@@ -309,8 +284,8 @@ def fly_through_autopilot(
             mixer_pinv,
             mixer_effectiveness,
             mixer_model,
-            ap[AP_THRUST_MIN],
-            ap[AP_THRUST_MAX],
+            ap[control_step.AP_THRUST_MIN],
+            ap[control_step.AP_THRUST_MAX],
             mixer_request,
             mixer_commands,
             p,

@@ -40,6 +40,7 @@ import numpy as np
 from offboard.model import frames
 from offboard.model.state import State
 from offboard.model.thrust import collective_from_normalized
+from offboard.vehicle import control_step
 from offboard.vehicle.autopilot_types import (
     ACCEPTED,
     POSITION_LOSS_DELAY,
@@ -53,22 +54,6 @@ from offboard.vehicle.autopilot_types import (
 from offboard.vehicle.commander import Commander
 from offboard.vehicle.control import heading_frame_to_enu
 from offboard.vehicle.control_step import (
-    AP_ARMED_AT,
-    AP_CANDIDATE_SINCE,
-    AP_DISARM_LAND,
-    AP_DISARM_PREFLIGHT,
-    AP_DIVIDER,
-    AP_HOME_Z,
-    AP_HOVER_THRUST,
-    AP_LANDED,
-    AP_LANDED_SINCE,
-    AP_LAST_THRUST,
-    AP_OFFBOARD_LOSS_TIME,
-    AP_SETPOINT_TIME,
-    AP_THRUST_MAX,
-    AP_THRUST_MIN,
-    AP_TOOK_OFF,
-    AUTOPILOT_SCALARS,
     HAVE_PUBLISHED,
     attitude_loop_rates,
     publish_rates,
@@ -142,23 +127,23 @@ class Autopilot(Commander):
         since = self._landed_candidate_since
         mixer = self.mixer
         values = {
-            AP_LANDED: float(self.landed),
-            AP_CANDIDATE_SINCE: math.nan if since is None else since,
-            AP_LANDED_SINCE: self.landed_since,
-            AP_TOOK_OFF: float(self.took_off_since_arming),
-            AP_SETPOINT_TIME: self.setpoint_time,
-            AP_LAST_THRUST: self._last_thrust,
-            AP_ARMED_AT: self.armed_at,
-            AP_HOME_Z: self.home[2],
-            AP_HOVER_THRUST: self.params.hover_thrust,
-            AP_OFFBOARD_LOSS_TIME: p["COM_OF_LOSS_T"],
-            AP_DISARM_LAND: p["COM_DISARM_LAND"],
-            AP_DISARM_PREFLIGHT: p["COM_DISARM_PRFLT"],
-            AP_DIVIDER: float(self._position_divider),
-            AP_THRUST_MIN: mixer.thrust_min,
-            AP_THRUST_MAX: mixer.thrust_max,
+            control_step.AP_LANDED: float(self.landed),
+            control_step.AP_CANDIDATE_SINCE: math.nan if since is None else since,
+            control_step.AP_LANDED_SINCE: self.landed_since,
+            control_step.AP_TOOK_OFF: float(self.took_off_since_arming),
+            control_step.AP_SETPOINT_TIME: self.setpoint_time,
+            control_step.AP_LAST_THRUST: self._last_thrust,
+            control_step.AP_ARMED_AT: self.armed_at,
+            control_step.AP_HOME_Z: self.home[2],
+            control_step.AP_HOVER_THRUST: self.params.hover_thrust,
+            control_step.AP_OFFBOARD_LOSS_TIME: p["COM_OF_LOSS_T"],
+            control_step.AP_DISARM_LAND: p["COM_DISARM_LAND"],
+            control_step.AP_DISARM_PREFLIGHT: p["COM_DISARM_PRFLT"],
+            control_step.AP_DIVIDER: float(self._position_divider),
+            control_step.AP_THRUST_MIN: mixer.thrust_min,
+            control_step.AP_THRUST_MAX: mixer.thrust_max,
         }
-        out = np.zeros(AUTOPILOT_SCALARS)
+        out = np.zeros(control_step.AUTOPILOT_SCALARS)
         for index, value in values.items():
             out[index] = value
         return out
