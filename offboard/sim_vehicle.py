@@ -45,6 +45,7 @@ from offboard.log import FlightLog
 
 STREAM_BEFORE_SWITCH = 1.2  # s of setpoints before OFFBOARD, as the offboard client streams
 SEEN_COLUMNS = ("seen_error",)
+LEFT_OR_DISARMED = "the vehicle left the flight volume or disarmed in flight"  # how such a flight ends
 
 
 def _decoder(mode: str, params, rotor_count: int):
@@ -258,7 +259,7 @@ def fly_vehicle(
         truth = vehicle.tick(arrived(vehicle.t))
         ticks += 1
         if abs(truth.x) + abs(truth.y) + abs(truth.z) > 1e3 or not autopilot.armed:
-            diverged = f"t = {t:.3f} s: the vehicle left the flight volume or disarmed in flight"
+            diverged = f"t = {t:.3f} s: {LEFT_OR_DISARMED}"
             break
     handed_over = None
     if not diverged and not flight.touchdown.touched and autopilot.armed:

@@ -35,8 +35,8 @@ from offboard.batch.flight_kernel import LEFT_VOLUME, TOUCHED_DOWN, law_on_sampl
 from offboard.batch.link_kernel import LINK_RATES, link_setpoint
 from offboard.client.landing import touchdown_step_compiled as touchdown_step
 from offboard.control import cascade_step as law_step
-from offboard.model.estimator_step import MEMORY_HEADING_BIAS, MEMORY_TILT_BIAS, estimate_step
-from offboard.model.frames import euler_to_quaternion_compiled as euler_to_quaternion
+from offboard.model.estimator_step import believed_attitude_compiled as believed_attitude
+from offboard.model.estimator_step import estimate_step
 from offboard.model.frames import quaternion_to_euler_compiled as quaternion_to_euler
 from offboard.model.jit import njit
 from offboard.model.kernels import integrate
@@ -248,10 +248,7 @@ def fly_through_autopilot(
             thrust = sp_row[4]
             yaw_rate = sp_row[5] if math.isfinite(sp_row[5]) else 0.0
             if believed:
-                tilt = estimator_memory
-                qw, qx, qy, qz = euler_to_quaternion(
-                    roll + tilt[MEMORY_TILT_BIAS], pitch + tilt[MEMORY_TILT_BIAS + 1], yaw + tilt[MEMORY_HEADING_BIAS]
-                )
+                qw, qx, qy, qz = believed_attitude(estimator_memory, roll, pitch, yaw)
             else:
                 qw, qx, qy, qz = s[6], s[7], s[8], s[9]
             c = attitude_gains

@@ -38,7 +38,7 @@ from offboard.batch.link_kernel import (
 )
 from offboard.batch.stack import log_of_trace, reference_rows
 from offboard.batch.vehicle_kernel import END_OF_TIMELINE, SETPOINT_FIELDS, TRACE_FIXED, fly_through_autopilot
-from offboard.client.landing import touchdown_reason
+from offboard.client.landing import TOUCHED, touchdown_reason
 from offboard.model.thrust import pack
 from offboard.vehicle.setpoints import AttitudeSetpoint, RatesSetpoint
 
@@ -121,6 +121,8 @@ def fly_from_arming(
     it (``vehicle_kernel.UNFINISHED``). ``pending``: the (arrival time, Setpoint) on their way;
     ``noise``: ``(rng, stds)`` of the sensor noise or None; ``attitude_loop``: the encoder's
     ``AttitudeLoop`` or None."""
+    from offboard.sim_vehicle import LEFT_OR_DISARMED
+
     autopilot = vehicle.autopilot
     substeps, physics_dt = vehicle.substeps, vehicle.physics_dt
     duration = timeline.duration
@@ -134,7 +136,6 @@ def fly_from_arming(
     samples = len(seen)
     mission_time = seen - seen[0]
     table, codes, names = reference_rows(timeline, mission_time.tolist())
-    times = tick_time
     sensor = np.zeros((samples, 12))
     if noise is not None:
         sensor = noise[0].standard_normal((samples, 12)) * noise[1]
@@ -147,9 +148,9 @@ def fly_from_arming(
     arrival[0] = -1
     for i, (arrives, setpoint) in enumerate(pending, start=1):
         setpoints[i] = _setpoint_row(setpoint)
-        arrival[i] = int(np.searchsorted(times, arrives, side="left"))
+        arrival[i] = int(np.searchsorted(tick_time, arrives, side="left"))
     sample_ticks = np.flatnonzero(sample_at >= 0)
-    sent = np.searchsorted(times, seen + latency - 1e-9, side="left")
+    sent = np.searchsorted(tick_time, seen + latency - 1e-9, side="left")
     arrival[first:] = np.maximum(sample_ticks, sent)
 
     link = np.zeros(LINK_SETTINGS)
@@ -177,9 +178,9 @@ def fly_from_arming(
     air = np.zeros((ticks_flown, 3))
     if wind is not None:
         if hasattr(wind, "air_velocities"):
-            air = wind.air_velocities(times[:ticks_flown])
+            air = wind.air_velocities(tick_time[:ticks_flown])
         else:
-            air = np.array([wind.air_velocity(t) for t in times[:ticks_flown]], dtype=float).reshape(ticks_flown, 3)
+            air = np.array([wind.air_velocity(t) for t in tick_time[:ticks_flown]], dtype=float).reshape(ticks_flown, 3)
     state = vehicle.estimate
     estimate = np.array(
         [state.t, state.x, state.y, state.z, state.vx, state.vy, state.vz]
@@ -192,7 +193,7 @@ def fly_from_arming(
     else:
         estimator_settings, estimator_memory = estimator.settings, estimator.memory
         estimator_noise = estimator.draw_noise(max(int(output_at.max()) + 1, 1))
-        believed = bool(estimator.params.attitude_bias or estimator.params.heading_bias)
+        believed = estimator.turns_attitude
     motor_count = motors.shape[0]
     trace = np.zeros((samples, TRACE_FIXED + motor_count + 1))
     ending = np.zeros(4)
@@ -235,7 +236,7 @@ def fly_from_arming(
         np.zeros(3),
         physics_dt,
         substeps,
-        times,
+        tick_time,
         air,
         wind is not None,
         float(plant.linear_drag),
@@ -263,8 +264,8 @@ def fly_from_arming(
     t = float(flown[-1, 0])
     diverged = ""
     if outcome == TOUCHED_DOWN:
-        code = touchdown.memory[2]
+        code = touchdown.memory[TOUCHED]
         touchdown.touched = touchdown_reason(code, float(ending[2]), float(ending[3]), touchdown.hover_thrust)
     else:
-        diverged = f"t = {t:.3f} s: the vehicle left the flight volume or disarmed in flight"
+        diverged = f"t = {t:.3f} s: {LEFT_OR_DISARMED}"
     return log, t, diverged

@@ -66,9 +66,9 @@ from offboard.model.estimator_step import (
     MEMORY_TILT_BIAS,
     MEMORY_VELOCITY_BIAS,
     NOISE_PER_OUTPUT,
+    believed_attitude,
     estimate_step,
 )
-from offboard.model.frames import euler_to_quaternion
 from offboard.model.state import State
 
 if TYPE_CHECKING:
@@ -217,14 +217,18 @@ class EstimatorModel:
         """The roll and pitch bias [rad] now (a copy)."""
         return self._copy(MEMORY_TILT_BIAS, 2)
 
+    @property
+    def turns_attitude(self) -> bool:
+        """Whether the model has tilt or heading biases, which turn the attitude an autopilot flies."""
+        return bool(self.params.attitude_bias or self.params.heading_bias)
+
     def believed_attitude(self, state: State) -> tuple[float, float, float, float] | None:
         """The attitude (FLU->ENU quaternion) an autopilot whose attitude loop runs on this
         estimate holds when the vehicle's is ``state``'s: PX4's attitude controller flies EKF2's
         attitude, so its tilt and heading biases turn the thrust; None without those biases."""
-        if not (self.params.attitude_bias or self.params.heading_bias):
+        if not self.turns_attitude:
             return None
-        tilt = self.tilt_bias
-        return euler_to_quaternion(state.roll + tilt[0], state.pitch + tilt[1], state.yaw + self.heading_bias)
+        return believed_attitude(self.memory, state.roll, state.pitch, state.yaw)
 
     def _delayed(self, state: State) -> State:
         """The newest true state at least ``delay`` old (the oldest kept, early on)."""

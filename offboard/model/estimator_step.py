@@ -14,6 +14,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from offboard.model.frames import euler_to_quaternion
 from offboard.model.jit import njit
 
 GROUND_HEIGHT = 0.02  # m
@@ -145,3 +146,14 @@ def estimate_step(
     out[10] = p + rate * noise[16]
     out[11] = q + rate * noise[17]
     out[12] = r + rate * noise[18]
+
+
+def believed_attitude(memory: Array, roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """The attitude (FLU->ENU quaternion) an autopilot whose attitude loop runs on the estimate
+    holds when the vehicle's is (roll, pitch, yaw): turned by the tilt and heading biases in
+    ``memory``."""
+    tilt = MEMORY_TILT_BIAS
+    return euler_to_quaternion(roll + memory[tilt], pitch + memory[tilt + 1], yaw + memory[MEMORY_HEADING_BIAS])
+
+
+believed_attitude_compiled = njit(cache=True, error_model="numpy")(believed_attitude)
