@@ -107,6 +107,19 @@ def test_the_compiled_vehicle_loop_flies_as_the_python_loop(tmp_path, law, mode,
 
 
 @pytest.mark.slow
+def test_an_estimator_off_the_tick_grid_with_a_heading_bias_flies_as_the_python_loop(tmp_path):
+    """Outputs at 30 Hz (between the vehicle's ticks, held in between) and a heading bias the
+    autopilot's attitude loop flies, with 13 ms of latency and the law sampling at 50 Hz."""
+    biased = EstimatorParams(source="test", output_rate_hz=30.0, position_noise_xy=0.01, heading_bias=0.02)
+    compiled, python = _both(
+        _hop(tmp_path, "backstepping"), "attitude", estimator=EstimatorModel(biased), latency=0.013, seed=6
+    )
+    _assert_same_flight(compiled, python)
+    rated, python_rated = _both(_hop(tmp_path, "backstepping"), "rates", telemetry_rate_hz=50.0)
+    _assert_same_flight(rated, python_rated)
+
+
+@pytest.mark.slow
 def test_a_perturbed_plant_on_the_sih_airframe_flies_as_the_python_loop(tmp_path):
     mission = _hop(tmp_path, "backstepping", "px4_sih")
     plant = perturbed_params(
