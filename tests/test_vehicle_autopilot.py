@@ -538,3 +538,36 @@ def test_disarming_after_auto_land_returns_to_the_last_armable_user_mode():
     ap.arm(force=True)
     ap.disarm()
     assert ap.nav_state is NavState.LOITER and ap.armable
+
+
+@pytest.mark.slow  # a fresh interpreter
+def test_the_autopilot_loads_its_control_kernels_when_built_not_when_it_first_flies():
+    """The first control period in the air runs the attitude and rate loops' kernels
+    (``offboard.vehicle.control_step``): compiled there, on a fresh install's cold cache, they
+    held the embedded mock silent past the client's 0.5 s link timeout right after arming."""
+    from kernel_probe import kernels_compiled_at_first_use
+
+    compiled_at_first_use, count = kernels_compiled_at_first_use(
+        setup="""
+from offboard.model.params import load_params
+from offboard.vehicle import control_step
+from offboard.vehicle.autopilot import NavState
+from offboard.vehicle.setpoints import AttitudeSetpoint, RatesSetpoint
+from offboard.vehicle.simulation import SimulatedVehicle
+""",
+        modules="control_step",
+        build="v = SimulatedVehicle(load_params('x500'))",
+        fly="""
+hover = v.params.mass * v.params.gravity
+v.tick(AttitudeSetpoint((1.0, 0.0, 0.0, 0.0), 0.0, (float('nan'),) * 3))
+v.autopilot.set_mode(NavState.OFFBOARD)
+v.autopilot.arm()
+for k in range(200):
+    v.tick(AttitudeSetpoint((1.0, 0.0, 0.0, 0.0), 1.2 * hover, (float('nan'), float('nan'), 0.1)))
+for k in range(50):
+    v.tick(RatesSetpoint((0.0, 0.0, 0.1), hover))
+""",
+        timeout=120,
+    )
+    assert count >= 4
+    assert compiled_at_first_use == "none"

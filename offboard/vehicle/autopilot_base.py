@@ -17,7 +17,15 @@ from offboard.model.state import State
 from offboard.model.thrust import collective_from_normalized
 from offboard.vehicle.autopilot_types import ARMING_FORBIDDEN, SENSORS, Event, LandedState, SystemStatus
 from offboard.vehicle.control import AttitudeController, PositionController
-from offboard.vehicle.control_step import ATTITUDE_MEMORY, HAVE_PUBLISHED, HAVE_RATES
+from offboard.vehicle.control_step import (
+    ATTITUDE_MEMORY,
+    HAVE_PUBLISHED,
+    HAVE_RATES,
+    attitude_loop_rates,
+    land_detector_step,
+    publish_rates,
+    rate_loop_commands,
+)
 from offboard.vehicle.modes import NavState
 from offboard.vehicle.parameters import Parameters, parameter_specs
 from offboard.vehicle.setpoints import NAN3, Setpoint
@@ -94,6 +102,43 @@ class AutopilotBase:
         self.target_position: tuple[float, float, float] = NAN3
         self.target_velocity: tuple[float, float, float] = NAN3
         self.motor_commands: tuple[float, ...] = (0.0,) * self.rotor_count
+        self._load_control_kernels()
+
+    def _load_control_kernels(self) -> None:
+        """Run each kernel of ``control_step`` once, as the loops call it, then start the loops
+        afresh: a kernel compiled (or loaded from numba's cache) at its first use, the first
+        control period in the air, would stall the vehicle's loop past the client's link timeout."""
+        loop, mixer = self.rate_control, self.mixer
+        pinv, effectiveness, model, request, commands = mixer.kernel_arrays
+        control = self.attitude_control.control
+        kx, ky, kz = control.proportional_gain
+        lx, ly, lz = control.rate_limit
+        memory = self.attitude_memory
+        land_detector_step(True, math.nan, 0.0, 0.0, False, False, 0.0, self.params.hover_thrust, *(0.0,) * 6)
+        level = (1.0, 0.0, 0.0, 0.0)
+        divider = float(self._position_divider)
+        attitude_loop_rates(memory, divider, False, *level, *level, 0.0, kx, ky, kz, control.yaw_weight, lx, ly, lz)
+        publish_rates(memory, 0.0, 0.0, 0.0)
+        dt = 1.0 / self.control_rate_hz
+        thrust_range = (mixer.thrust_min, mixer.thrust_max)
+        rates = (0.0,) * 6
+        rate_loop_commands(
+            loop.state,
+            loop.settings,
+            pinv,
+            effectiveness,
+            model,
+            *thrust_range,
+            request,
+            commands,
+            *rates,
+            dt,
+            False,
+            0.0,
+        )
+        memory[:] = 0.0
+        commands[:] = 0.0
+        loop.reset()
 
     # ------------------------------------------------------------------ parameters
     def _configure(self) -> None:
