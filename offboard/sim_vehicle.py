@@ -206,8 +206,9 @@ def fly_vehicle(
                     sensor_noise,
                     compiled=False,
                 )
-            flown_log, t, diverged = flown
-            return finish(flown_log, t, started, started, diverged, "compiled", None)
+            flown_log, t, diverged, compiling = flown
+            # the real-time factor leaves out numba's compilation, as the torques loop's does
+            return finish(flown_log, t, started, started + compiling, diverged, "compiled", None)
     t0 = None
     log: FlightLog | None = None
     diverged = ""

@@ -18,6 +18,7 @@ depends on time alone, laid out for the whole flight:
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 from typing import Any
 
@@ -115,12 +116,12 @@ def fly_from_arming(
     attitude_loop,
     nominal,
     plant,
-) -> tuple[Any, float, str] | None:
+) -> tuple[Any, float, str, float] | None:
     """Fly ``vehicle`` (armed, in OFFBOARD) from tick ``ticks`` on as ``fly_vehicle``'s loop
-    would: ``(log, t, diverged)``, or None when the flight ends as only the Python loop can end
-    it (``vehicle_kernel.UNFINISHED``). ``pending``: the (arrival time, Setpoint) on their way;
-    ``noise``: ``(rng, stds)`` of the sensor noise or None; ``attitude_loop``: the encoder's
-    ``AttitudeLoop`` or None."""
+    would: ``(log, t, diverged, seconds compiling the loop)``, or None when the flight ends as
+    only the Python loop can end it (``vehicle_kernel.UNFINISHED``). ``pending``: the (arrival
+    time, Setpoint) on their way; ``noise``: ``(rng, stds)`` of the sensor noise or None;
+    ``attitude_loop``: the encoder's ``AttitudeLoop`` or None."""
     from offboard.sim_vehicle import LEFT_OR_DISARMED
 
     autopilot = vehicle.autopilot
@@ -252,6 +253,11 @@ def fly_from_arming(
         trace,
         ending,
     )
+    from numba import typeof
+
+    compiling = time.perf_counter()  # numba's cache load (or, the first time, compilation) of the loop
+    fly_through_autopilot.compile(tuple(typeof(argument) for argument in arguments))  # type: ignore[attr-defined]
+    compiling = time.perf_counter() - compiling
     fly_through_autopilot(*arguments)
     outcome, rows = int(ending[0]), int(ending[1])
     if outcome not in (TOUCHED_DOWN, LEFT_VOLUME) or rows == 0:
@@ -268,4 +274,4 @@ def fly_from_arming(
         touchdown.touched = touchdown_reason(code, float(ending[2]), float(ending[3]), touchdown.hover_thrust)
     else:
         diverged = f"t = {t:.3f} s: {LEFT_OR_DISARMED}"
-    return log, t, diverged
+    return log, t, diverged, compiling
