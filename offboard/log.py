@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import itertools
 import json
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -121,6 +122,12 @@ class FlightLog:
             self._array = None
         self.segments.extend(segments)
 
+    def _every_row(self) -> Iterable[Sequence[float]]:
+        """The rows in order, a block's as lists: for reading them once without keeping tuples."""
+        if self._block is None:
+            return self._rows
+        return itertools.chain(self._rows, self._block.tolist())
+
     def __len__(self) -> int:
         return len(self._rows) + (0 if self._block is None else len(self._block))
 
@@ -144,7 +151,7 @@ class FlightLog:
         # the statistics are kept for the rows they were taken over (write() and its caller both ask)
         if self._stats is None or self._stats[0] != len(self):
             stats = ErrorStats()
-            for segment, row in zip(self.segments, self.rows, strict=True):
+            for segment, row in zip(self.segments, self._every_row(), strict=True):
                 stats.add(segment, row)
             self._stats = (len(self), stats)
         return self._stats[1].summary(self.meta)
@@ -156,7 +163,7 @@ class FlightLog:
         layout = self.layout
         with open(directory / CSV_NAME, "w", newline="") as out:
             out.write(",".join(layout.columns) + "\n")
-            out.writelines(layout.format(s, r) for s, r in zip(self.segments, self.rows, strict=True))
+            out.writelines(layout.format(s, r) for s, r in zip(self.segments, self._every_row(), strict=True))
         write_summary(directory, self.summary())
         return directory
 

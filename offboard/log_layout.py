@@ -3,6 +3,7 @@ the column groups and :class:`LogLayout`, which turns one control step into one 
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
@@ -160,8 +161,9 @@ class LogLayout:
         return out
 
     def format(self, segment: str, row: Sequence[float]) -> str:
-        return self.row_format % ((row[0], _csv_text(segment)) + tuple(row[1:]))
+        return self.row_format % (row[0], _csv_text(segment), *row[1:])
 
 
+@functools.lru_cache(maxsize=256)  # a log has a handful of segment names, each on thousands of rows
 def _csv_text(text: str) -> str:
     return text.replace(",", "_").replace("\n", " ").replace('"', "'")

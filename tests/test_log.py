@@ -82,3 +82,19 @@ def test_unknown_motors_and_command_are_nan(tmp_path):
     log.write(tmp_path)
     row = next(csv.DictReader((tmp_path / "flight.csv").read_text().splitlines()))
     assert math.isnan(float(row["motor_1"])) and math.isnan(float(row["thrust"])) and float(row["error"]) == 0
+
+
+def test_rows_made_at_once_write_the_same_files_as_rows_recorded_one_by_one(tmp_path):
+    recorded = FlightLog(motor_count=4, lyapunov_keys=("z", "roll"))
+    _fill(recorded)
+    at_once = FlightLog(motor_count=4, lyapunov_keys=("z", "roll"))
+    at_once.extend(recorded.array(), recorded.segments)
+    twice = FlightLog(motor_count=4, lyapunov_keys=("z", "roll"))
+    twice.extend(recorded.array()[:3], recorded.segments[:3])
+    twice.extend(recorded.array()[3:], recorded.segments[3:])
+    for name, log in (("recorded", recorded), ("at_once", at_once), ("twice", twice)):
+        log.write(tmp_path / name)
+    for name in ("at_once", "twice"):
+        for file in ("flight.csv", "summary.json"):
+            assert (tmp_path / name / file).read_text() == (tmp_path / "recorded" / file).read_text(), (name, file)
+    _check_files(tmp_path / "at_once")
