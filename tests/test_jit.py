@@ -106,7 +106,7 @@ print(eighth(3.0), quarter_compiled(3.0), halve_compiled.loaded, quarter.__globa
 
 
 @pytest.mark.slow  # a fresh interpreter that loads numba: 2-3 s
-def test_a_flight_skips_numbas_blas_probe_and_a_kernel_that_needs_blas_still_gets_it():
+def test_a_flight_skips_numbas_blas_and_cffi_probes_and_a_kernel_that_needs_blas_still_gets_it():
     last = _run(
         """
 import sys

@@ -182,7 +182,7 @@ def _teach_numba() -> None:
     global _taught
     if _taught:
         return
-    _load_numba_without_the_blas_probe()
+    _load_numba_without_its_probes()
     from numba import typeof
     from numba.extending import typeof_impl
 
@@ -210,27 +210,30 @@ class _RefusePackage(importlib.abc.MetaPathFinder):
             raise ImportError(f"{fullname} is not probed at numba's start-up")
 
 
-BLAS_PACKAGE = "scipy.linalg"  # numba's probe imports scipy.linalg.cython_blas
+# (numba's module, the package it probes for at import): what a flying command's start-up skips.
+# numba.np.arraymath imports scipy.linalg for BLAS, 0.05-0.18 s, only to choose how np.cov and
+# np.corrcoef take inner products (without it, a loop); no kernel here needs BLAS, and one that
+# called np.dot or np.linalg would still get it, since numba imports scipy's BLAS again when it
+# types such a call. numba.core.typing.cffi_utils imports cffi and pycparser, 0.06-0.09 s, so that
+# kernels may call cffi functions, which none here does.
+NUMBA_PROBES = (("numba.np.arraymath", "scipy.linalg"), ("numba.core.typing.cffi_utils", "cffi"))
 
 
-def _load_numba_without_the_blas_probe() -> None:
-    """Import numba's array implementations with its BLAS probe refused.
-
-    At import ``numba.np.arraymath`` looks for BLAS by importing scipy.linalg, 0.05-0.18 s of a
-    flying command's start-up, only to choose how np.cov and np.corrcoef take inner products
-    (without it, a loop). No kernel here needs BLAS; one that called np.dot or np.linalg would
-    still get it, since numba imports scipy's BLAS again when it types such a call. Where
-    scipy.linalg is loaded already (a law's LQR gains), the probe finds it and nothing changes."""
+def _load_numba_without_its_probes() -> None:
+    """Import numba's modules of :data:`NUMBA_PROBES` with their probes refused. Where the
+    probed package is loaded already (scipy.linalg for a law's LQR gains), the probe finds it
+    and nothing changes."""
     import sys
 
-    if "numba.np.arraymath" in sys.modules or BLAS_PACKAGE in sys.modules:
-        return
-    refuse = _RefusePackage(BLAS_PACKAGE)
-    sys.meta_path.insert(0, refuse)
-    try:
-        importlib.import_module("numba.np.arraymath")
-    finally:
-        sys.meta_path.remove(refuse)
+    for module, package in NUMBA_PROBES:
+        if module in sys.modules or package in sys.modules:
+            continue
+        refuse = _RefusePackage(package)
+        sys.meta_path.insert(0, refuse)
+        try:
+            importlib.import_module(module)
+        finally:
+            sys.meta_path.remove(refuse)
 
 
 @contextmanager
