@@ -34,6 +34,26 @@ print(code, [m for m in {HEAVY} if m in sys.modules])
     assert last == "0 []"
 
 
+def test_the_simulator_imports_neither_network_shell_and_the_packages_still_export_them():
+    last = _run(
+        """
+import sys
+import offboard.batch.vehicle_stack, offboard.sim, offboard.sim_vehicle
+shells = ("offboard.client.runner", "offboard.vehicle.server", "offboard.vehicle.links")
+shells = [m for m in shells if m in sys.modules]
+from offboard.client import OffboardClient
+from offboard.vehicle import VehicleServer
+from offboard.client.runner import OffboardClient as runner_client
+try:
+    from offboard.vehicle import NoSuchThing
+except ImportError as error:
+    refused = "NoSuchThing" in str(error)
+print(shells, OffboardClient is runner_client, VehicleServer.__module__, refused)
+"""
+    )
+    assert last == "[] True offboard.vehicle.server True"
+
+
 @pytest.mark.slow  # a fresh interpreter that loads numba: 2-3 s
 def test_a_kernel_runs_its_source_in_plain_python_and_compiles_when_loaded():
     last = _run(
@@ -116,7 +136,7 @@ from offboard.model.jit import njit
 from offboard.sim import simulate
 
 log = simulate(load_mission("hover"), setpoint="torques")
-flew_without = log.meta["loop"] == "compiled" and "scipy.linalg" not in sys.modules
+flew_without = log.meta["loop"] == "compiled" and "scipy.linalg" not in sys.modules and "cffi" not in sys.modules
 
 @njit("float64(float64[::1], float64[::1])")
 def inner(a, b):

@@ -10,20 +10,38 @@
   and ``telemetry_schedule``.
 """
 
-from offboard.vehicle.autopilot import Autopilot, Event, LandedState, Result
-from offboard.vehicle.modes import NavState
-from offboard.vehicle.server import DEFAULT_HOME, VehicleConfig, VehicleServer, serve_forever
-from offboard.vehicle.simulation import SimulatedVehicle
+from typing import TYPE_CHECKING
 
+from offboard.lazy_exports import lazy_exports
+
+if TYPE_CHECKING:
+    from offboard.vehicle.autopilot import Autopilot, Event, LandedState, Result
+    from offboard.vehicle.modes import NavState
+    from offboard.vehicle.server import DEFAULT_HOME, VehicleConfig, VehicleServer, serve_forever
+    from offboard.vehicle.simulation import SimulatedVehicle
+
+_EXPORTS = {
+    "Autopilot": "offboard.vehicle.autopilot",
+    "Event": "offboard.vehicle.autopilot",
+    "LandedState": "offboard.vehicle.autopilot",
+    "Result": "offboard.vehicle.autopilot",
+    "NavState": "offboard.vehicle.modes",
+    "DEFAULT_HOME": "offboard.vehicle.server",
+    "VehicleConfig": "offboard.vehicle.server",
+    "VehicleServer": "offboard.vehicle.server",
+    "serve_forever": "offboard.vehicle.server",
+    "SimulatedVehicle": "offboard.vehicle.simulation",
+}
+__getattr__ = lazy_exports(__name__, _EXPORTS)
 __all__ = [
     "Autopilot",
     "Event",
     "LandedState",
-    "NavState",
     "Result",
-    "SimulatedVehicle",
+    "NavState",
+    "DEFAULT_HOME",
     "VehicleConfig",
     "VehicleServer",
     "serve_forever",
-    "DEFAULT_HOME",
+    "SimulatedVehicle",
 ]
