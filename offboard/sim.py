@@ -43,6 +43,7 @@ from offboard.errors import InputError
 from offboard.log import FlightLog
 from offboard.missions.schema import SETPOINT_MODES as MISSION_SETPOINTS
 from offboard.model.frames import tilt_angles
+from offboard.model.jit import loading_on_first_call
 from offboard.model.state import State
 from offboard.model.stepping import substeps_per_control_step
 from offboard.model.wind import Wind
@@ -113,6 +114,7 @@ def make_mission_controller(mission, controller=None):
     return make_controller(name, mission.vehicle, gains or None, mission.setpoint)
 
 
+@loading_on_first_call()
 def simulate(
     mission,
     controller=None,

@@ -41,13 +41,16 @@ END_TO_END_MODULES = frozenset(
 
 
 PX4_GROUPS = 2  # PX4 instances running at once under --dist loadgroup
-# what compiles every kernel a flight loads: the compiled loop, and the mock's autopilot
+# what compiles every kernel a flight loads: the compiled loops, then every kernel of the modules
+# they import, as a real-time flight loads them (simulate itself loads only those it calls)
 WARM_UP = """
 from offboard.missions import load_mission
+from offboard.model.jit import load_kernels
 from offboard.sim import simulate
 hover = load_mission("hover")
 for setpoint in ("torques", "attitude"):
     simulate(hover, setpoint=setpoint)
+load_kernels()
 """
 
 

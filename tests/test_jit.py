@@ -55,6 +55,24 @@ print(shells, OffboardClient is runner_client, VehicleServer.__module__, refused
 
 
 @pytest.mark.slow  # a fresh interpreter that loads numba: 2-3 s
+def test_simulate_loads_the_kernels_it_calls_and_a_real_time_flight_still_loads_them_all():
+    last = _run(
+        """
+from offboard.control.channels import sliding_step
+from offboard.missions import load_mission
+from offboard.model.jit import kernels_loaded, load_kernels
+from offboard.sim import simulate
+
+log = simulate(load_mission("hover"), setpoint="attitude")
+lazily = (log.meta["loop"], kernels_loaded(), sliding_step.loaded)
+load_kernels()  # as the constructors of what flies in real time call it
+print(lazily, kernels_loaded(), sliding_step.loaded)
+"""
+    )
+    assert last == "('compiled', False, False) True True"
+
+
+@pytest.mark.slow  # a fresh interpreter that loads numba: 2-3 s
 def test_a_kernel_runs_its_source_in_plain_python_and_compiles_when_loaded():
     last = _run(
         """

@@ -11,7 +11,8 @@ the loading of every kernel from its cache take about a second). So ``njit`` her
   after it warms its own kernels): every kernel defined so far is loaded
   there, before the loop that calls them starts, and any defined later is compiled as its
   module is imported (a kernel compiled at its first call stalls the loop that calls it);
-* a call of the kernel, or the compilation of a kernel that calls it.
+* a call of the kernel, or the compilation of a kernel that calls it (the only way inside
+  :func:`loading_on_first_call`, for ``simulate``, which has no real-time loop to stall).
 
 A compiled kernel calls a :class:`Kernel` it names as it calls a numba dispatcher (numba types
 it as its dispatcher). It calls a plain function it names as a global (``from m import f``, not
@@ -44,6 +45,7 @@ _kernel_of: dict[Callable[..., Any], Kernel] = {}  # the first kernel defined of
 _user_cache_dirs: list[str] = []  # numba's CACHE_DIR as the user set it, while kernels are built
 _loaded = False  # load_kernels() has run: a kernel defined from now on compiles at once
 _plain = 0  # inside plain_python(): kernels run their source in CPython
+_on_first_call = 0  # inside loading_on_first_call(): load_kernels() leaves each kernel to its first call
 # one thread loads at a time (the embedded mock and the client build theirs side by side); re-entrant:
 # compiling a kernel loads the kernels it calls
 _loading = threading.RLock()
@@ -248,10 +250,23 @@ def plain_python() -> Iterator[None]:
         _plain -= 1
 
 
+@contextmanager
+def loading_on_first_call() -> Iterator[None]:
+    """:func:`load_kernels` waits while inside, and each kernel is loaded at its first call: for
+    a flight with no real-time loop to stall (``simulate``), which then loads only the kernels it
+    calls (a law's, not the other laws' nor PX4's position controller's)."""
+    global _on_first_call
+    _on_first_call += 1
+    try:
+        yield
+    finally:
+        _on_first_call -= 1
+
+
 def load_kernels() -> None:
     """Load every kernel defined so far; from now on a new one compiles where it is defined."""
     global _loaded
-    if _plain or _loaded:
+    if _plain or _on_first_call or _loaded:
         return
     with _loading:
         for kernel in _defined:
