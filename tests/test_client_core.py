@@ -90,6 +90,34 @@ def test_vehicle_status_reads_px4_heartbeat_and_health():
     assert status.on_ground is False
 
 
+def _from_the_wire(message, system: int = 1):
+    sender = mavlink.MAVLink(None, system, 1)
+    return sender.parse_char(bytearray(message.pack(sender)))
+
+
+def test_the_autopilots_warnings_are_told_once_each_and_every_text_is_counted():
+    status = VehicleStatus(system_id=1, component_id=1)
+    lines = [
+        (mavlink.MAV_SEVERITY_INFO, b"Takeoff detected\t"),
+        (mavlink.MAV_SEVERITY_CRITICAL, b"Preflight Fail: No valid data from Baro 0"),
+        (mavlink.MAV_SEVERITY_CRITICAL, b"Preflight Fail: No valid data from Baro 0"),
+        (mavlink.MAV_SEVERITY_WARNING, b"Failsafe activated"),
+    ]
+    told = []
+    for severity, text in lines:
+        assert status.update(_from_the_wire(MAV.statustext_encode(severity, text)))
+        told += status.new_warnings
+        status.new_warnings.clear()
+    assert told == ["Preflight Fail: No valid data from Baro 0", "Failsafe activated"]
+    assert status.status_texts == {
+        "Takeoff detected": 1,
+        "Preflight Fail: No valid data from Baro 0": 2,
+        "Failsafe activated": 1,
+    }
+    assert not status.update(_from_the_wire(MAV.statustext_encode(2, b"another vehicle's"), system=2))
+    assert status.new_warnings == []
+
+
 def test_custom_mode_values_match_px4():
     assert px4.custom_mode_value(*px4.OFFBOARD) == 393216
     assert px4.custom_mode_value(*px4.HOLD) == 50593792

@@ -32,6 +32,10 @@ class ControlLoop(ClientBase):
                 future.set_result(msg.result)
             return
         if self.status.update(msg) or self.parameters.update(msg):
+            if self.status.new_warnings:  # as a ground station shows them
+                for text in self.status.new_warnings:
+                    self._notice(f"vehicle: {text}")
+                self.status.new_warnings.clear()
             return
         state = self.telemetry.update(msg, wall)
         if state is None:

@@ -49,6 +49,9 @@ ARMED_PHASES = frozenset({Phase.ARMING, Phase.FLYING, Phase.SPOOL_DOWN, Phase.DI
 STREAMING_PHASES = frozenset({Phase.STREAMING, Phase.SWITCHING, Phase.ARMING, Phase.FLYING, Phase.SPOOL_DOWN})
 
 
+MAX_STATUS_TEXTS = 100  # distinct STATUSTEXTs kept from one autopilot
+
+
 class PhaseError(RuntimeError):
     pass
 
@@ -81,7 +84,8 @@ class VehicleStatus:
     capabilities: int | None = None
     autopilot_type: int | None = None
     mode_history: list[str] = field(default_factory=list)
-    status_texts: list[str] = field(default_factory=list)
+    status_texts: dict[str, int] = field(default_factory=dict)  # each STATUSTEXT heard: how many times
+    new_warnings: list[str] = field(default_factory=list)  # WARNING or worse, heard for the first time, to tell
 
     heard: set[tuple[int, int]] = field(default_factory=set)
 
@@ -114,11 +118,20 @@ class VehicleStatus:
         elif kind == "AUTOPILOT_VERSION":
             self.capabilities = msg.capabilities
         elif kind == "STATUSTEXT":
-            self.status_texts.append(str(msg.text))
-            del self.status_texts[:-20]
+            self._status_text(msg)
         else:
             return False
         return True
+
+    def _status_text(self, msg) -> None:
+        """PX4 repeats a failing check's text about once a second; each distinct text is told once."""
+        text = str(msg.text).strip()
+        count = self.status_texts.get(text)
+        if count is None and len(self.status_texts) >= MAX_STATUS_TEXTS:
+            return
+        self.status_texts[text] = (count or 0) + 1
+        if count is None and msg.severity <= mavlink.MAV_SEVERITY_WARNING:
+            self.new_warnings.append(text)
 
     @property
     def armed(self) -> bool:
