@@ -14,6 +14,15 @@ fault. A flight was starved when
   machine here; 0.3-7 in the starved aborts of clean-clone CI runs), or it aborted before it
   flew a tick (before arming there are no deadlines to count).
 
+* or PX4 SITL itself was starved: it reported mid-flight that its own simulated sensors had
+  stopped (``AUTOPILOT_STARVED_TEXT``, which the client passes on as a ``vehicle:`` notice in
+  ``meta.notices``) while the client's loop waited for a CPU for more than
+  ``AUTOPILOT_STARVED_WAIT`` of the flight. Its estimate then drifts with no fault of the client's:
+  in one clean-machine run of the suite at three workers a hover on PX4 reported "No valid data
+  from Baro 0" and "... Compass 0" 0.4 s after take-off, its attitude estimate drifted until the
+  law held 30 degrees of tilt to stay put, and the tracking limit tripped after 14 s; the client
+  had waited 1.7 s of 8.3 s for a CPU and missed 0.05 deadlines a tick.
+
 A failed test is skipped when one of its flights was starved, every one of its flights that did
 not end done was starved, and every starved abort handed the vehicle to the autopilot (its hold
 or land accepted, or its own failsafe out of OFFBOARD); otherwise it fails as it was. A client
@@ -35,6 +44,8 @@ from offboard.cpu_wait import CpuUse
 
 STARVED_MISSED = 0.25  # missed deadlines per control tick
 STARVED_WAIT = 0.25  # share of the flight's wall time its control loop waited for a CPU
+AUTOPILOT_STARVED_TEXT = "No valid data from"  # PX4's sensor checks once a sensor's data are late
+AUTOPILOT_STARVED_WAIT = 0.1  # share of the flight's wall time the client waited for a CPU
 MOST_STARVED_SKIPS = 5
 SKIP_REASON = "the machine starved the flight"
 FLY_KEYS = {"outcome", "ticks", "missed_deadlines"}  # what a fly summary's meta has and a starved test needs
@@ -53,11 +64,21 @@ class Flight:
         """Both witnesses agree; a flight that never armed has no deadlines, so its abort is
         judged by the kernel's word alone."""
         wait = self.cpu.wait_share
-        if wait is None or wait <= STARVED_WAIT:
+        if wait is None:
+            return False
+        if wait > AUTOPILOT_STARVED_WAIT and self.autopilot_lost_its_sensors:
+            return True
+        if wait <= STARVED_WAIT:
             return False
         if self.meta["ticks"] == 0:
             return self.meta["outcome"] == "aborted"
         return self.meta["missed_deadlines"] / self.meta["ticks"] > STARVED_MISSED
+
+    @property
+    def autopilot_lost_its_sensors(self) -> bool:
+        return any(
+            line.startswith("vehicle: ") and AUTOPILOT_STARVED_TEXT in line for line in self.meta.get("notices", ())
+        )
 
     @property
     def handed_to_the_autopilot(self) -> bool:
@@ -75,7 +96,8 @@ class Flight:
         return (
             f"flight {self.log_dir.relative_to(root)} missed {m['missed_deadlines']} control deadlines over "
             f"{m['ticks']} ticks and waited {self.cpu.cpu_wait:.1f} s of {self.cpu.wall_time:.1f} s for a CPU; "
-            f"it ended {m['outcome']}"
+            + ("the vehicle lost its sensors' data; " if self.autopilot_lost_its_sensors else "")
+            + f"it ended {m['outcome']}"
             + (f" ({m.get('abort_action') or m.get('reason')})" if m["outcome"] != "done" else "")
         )
 

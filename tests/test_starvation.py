@@ -36,11 +36,12 @@ def test_without_scheduler_statistics_there_is_no_wait_and_no_overload():
     assert CpuUse(10.0, 1.0, 1.5).overloaded and not CpuUse(10.0, 1.0, 0.5).overloaded
 
 
-def _flight(root, name, missed, ticks, waited, outcome="done", action=""):
+def _flight(root, name, missed, ticks, waited, outcome="done", action="", notices=(), wall=20.0):
     log_dir = root / name
     log_dir.mkdir(parents=True)
     meta = {"outcome": outcome, "abort_action": action, "missed_deadlines": missed, "ticks": ticks}
-    meta["cpu"] = {"wall_time": 20.0, "cpu_time": 3.0, "cpu_wait": waited}
+    meta["cpu"] = {"wall_time": wall, "cpu_time": 3.0, "cpu_wait": waited}
+    meta["notices"] = list(notices)
     (log_dir / "summary.json").write_text(json.dumps({"meta": meta}))
 
 
@@ -58,6 +59,27 @@ def test_a_flight_that_missed_its_deadlines_while_waiting_for_a_cpu_is_starved(t
     reason = starved_reason(tmp_path)
     assert reason is not None and "flight first missed 1662 control deadlines over 225 ticks" in reason
     assert "waited 8.0 s of 20.0 s for a CPU" in reason and "second" not in reason
+
+
+LOITER_ACCEPTED = "AUTO.LOITER (hold): MAV_RESULT_ACCEPTED"
+SENSORS_LOST = ("vehicle: Preflight Fail: No valid data from Baro 0", "vehicle: Failsafe activated")
+
+
+def test_a_px4_that_lost_its_sensors_while_its_client_waited_for_a_cpu_was_starved(tmp_path):
+    # the hover of a clean-machine suite run: 100 missed over 2014 ticks, 1.7 s waited of 8.3 s
+    _flight(tmp_path, "px4", 100, 2014, 1.7, "aborted", LOITER_ACCEPTED, SENSORS_LOST, wall=8.3)
+    reason = starved_reason(tmp_path)
+    assert reason is not None and "the vehicle lost its sensors' data; it ended aborted" in reason
+
+
+@pytest.mark.parametrize(
+    ("waited", "notices"),
+    [(0.5, SENSORS_LOST), (1.7, ("vehicle: Failsafe activated",)), (1.7, ("No valid data from Baro 0",))],
+    ids=["no-wait", "no-sensor-loss", "not-the-vehicles-word"],
+)
+def test_without_both_witnesses_an_abort_on_px4_still_fails(tmp_path, waited, notices):
+    _flight(tmp_path, "px4", 100, 2014, waited, "aborted", LOITER_ACCEPTED, notices, wall=8.3)
+    assert starved_reason(tmp_path) is None
 
 
 def test_missed_deadlines_without_waiting_for_a_cpu_are_the_clients_own_fault(tmp_path):
