@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from offboard.trajectory import Circle, Figure8, Move, ReferencePoint, Step, Transition, Waypoints
@@ -16,22 +16,34 @@ from offboard.trajectory.bounds import polynomial_range
 G = 9.80665
 
 
-def sampled(reference, samples: int = 2001) -> dict:
-    points = [reference.at(reference.duration * k / (samples - 1)) for k in range(samples)]
-    p = np.array([q.position for q in points])
+def _peaks(points) -> dict:
+    """Each bounded quantity at each of ``points``."""
     a = np.array([q.acceleration for q in points])
     horizontal, lift = np.hypot(a[:, 0], a[:, 1]), a[:, 2] + G
     return {
-        "low": p.min(axis=0),
-        "high": p.max(axis=0),
-        "radius": np.hypot(p[:, 0], p[:, 1]).max(),
-        "speed": max(math.hypot(*q.velocity) for q in points),
-        "acceleration": np.linalg.norm(a, axis=1).max(),
-        "jerk": max(math.hypot(*q.jerk) for q in points),
-        "yaw_rate": max(abs(q.yaw_rate) for q in points),
-        "tilt": np.arctan2(horizontal, lift).max(),
-        "specific_thrust": np.hypot(horizontal, lift).max(),
+        "radius": np.array([math.hypot(q.position[0], q.position[1]) for q in points]),
+        "speed": np.array([math.hypot(*q.velocity) for q in points]),
+        "acceleration": np.linalg.norm(a, axis=1),
+        "jerk": np.array([math.hypot(*q.jerk) for q in points]),
+        "yaw_rate": np.array([abs(q.yaw_rate) for q in points]),
+        "tilt": np.arctan2(horizontal, lift),
+        "specific_thrust": np.hypot(horizontal, lift),
     }
+
+
+def sampled(reference, samples: int = 2001, refine: int = 201) -> dict:
+    """The reference's extremes from ``samples`` points, each maximum refined over ``refine``
+    points between the samples either side of it (a long path's samples straddle a peak)."""
+    times = np.linspace(0.0, reference.duration, samples)
+    points = [reference.at(float(t)) for t in times]
+    p = np.array([q.position for q in points])
+    truth: dict = {"low": p.min(axis=0), "high": p.max(axis=0)}
+    for name, values in _peaks(points).items():
+        k = int(np.argmax(values))
+        around = np.linspace(times[max(k - 1, 0)], times[min(k + 1, samples - 1)], refine)
+        finer = _peaks([reference.at(float(t)) for t in around])[name]
+        truth[name] = max(float(values[k]), float(finer.max()))
+    return truth
 
 
 def assert_bounds(reference, exact: bool, tolerance: float = 2e-3, upper_only=()):
@@ -119,6 +131,10 @@ def test_transition_bounds_are_the_polynomials_extremes(start, end, duration):
 
 @settings(max_examples=15, deadline=None)
 @given(points=st.lists(vector, min_size=2, max_size=5), profile=st.sampled_from(["min_jerk", "min_snap"]))
+# a 20 m leg whose jerk peaks between two of the 2001 samples, 0.65 % above the higher one
+@example(
+    points=[(0.0, 0.0, 1.495413127726409e-09), (0.0, 0.0, 2.0), (0.0, 20.0, 0.0), (0.0, -8.0, 0.0)], profile="min_jerk"
+)
 def test_smooth_waypoint_path_bounds(points, profile):
     path = Waypoints((0.0, 0.0, 0.0), points, 2.0, 3.0, profile, stop=False)
     assert_bounds(path, exact=True, tolerance=5e-3)
